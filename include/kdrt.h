@@ -1,0 +1,438 @@
+/* kdrt.h - libkdrt, Whitted-style ray tracing of large triangle scenes on multi-core CPUs.
+ *
+ * libkdrt loads Wavefront OBJ/MTL scenes, builds a Surface Area Heuristic kD-tree over their
+ * triangles (Wald & Havran 2006, O(N log N) event sweep), answers closest-hit and any-hit ray
+ * queries, and renders images with Phong shading, shadows, reflection and refraction.
+ *
+ * USAGE
+ *
+ *     kdrt_scene *scene = NULL;
+ *     kdrt_tree *tree = NULL;
+ *     if (kdrt_scene_load("bunny.obj", NULL, &scene) != KDRT_OK) {
+ *         fprintf(stderr, "%s\n", kdrt_last_error());      // "bunny.obj:12: bad vertex index"
+ *         return 1;
+ *     }
+ *     kdrt_status s = kdrt_tree_build(scene, NULL, &tree);  // the tree retains the scene
+ *     kdrt_scene_release(scene);                             // so we may drop ours now
+ *     kdrt_ray ray = {{0, 0.1f, 1}, 0.0f, {0, 0, -1}, INFINITY};
+ *     kdrt_hit hit;
+ *     if (s == KDRT_OK && kdrt_tree_intersect(tree, &ray, &hit) == KDRT_OK && hit.prim != KDRT_INVALID_ID)
+ *         printf("hit triangle %u at t=%g\n", hit.prim, hit.t);
+ *     kdrt_tree_release(tree);
+ *
+ * ERRORS
+ *   Every fallible function returns a kdrt_status: KDRT_OK (0) or a negative code. Results come
+ *   back through out-parameters, which are left untouched (or set to NULL for handles) on failure.
+ *   kdrt_last_error() returns a thread-local detail message for the last failure on the calling
+ *   thread ("scene.obj:1234: face index 9000 out of range (8123 vertices)"). The library never
+ *   prints; warnings reach the caller through callbacks. Published status values never change.
+ *
+ * OWNERSHIP
+ *   Handles are opaque and reference counted where sharing is real: a tree keeps its scene alive,
+ *   a render job keeps its tree and camera settings alive. A function that creates a handle gives
+ *   the caller one reference; kdrt_X_release() drops it (and frees the object when it was the
+ *   last); kdrt_X_retain() adds one. Release functions accept NULL. Buffers passed in are copied
+ *   unless a function's documentation says they are borrowed, and for how long.
+ *
+ * THREADS
+ *   All functions are thread-safe on distinct handles. A scene may be modified by one thread at a
+ *   time, and only while no tree built from it is being built; a tree is immutable once built, so
+ *   any number of threads may query one tree at once. kdrt_last_error() is per thread.
+ *
+ * VERSIONS
+ *   KDRT_VERSION_* give the version of this header, kdrt_version_string() that of the library at
+ *   run time. The shared library's soname follows KDRT_VERSION_MAJOR.
+ */
+#ifndef KDRT_H
+#define KDRT_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define KDRT_VERSION_MAJOR 0
+#define KDRT_VERSION_MINOR 1
+#define KDRT_VERSION_PATCH 0
+/** Version as one integer, MAJOR*10000 + MINOR*100 + PATCH. */
+#define KDRT_VERSION_NUMBER (KDRT_VERSION_MAJOR * 10000 + KDRT_VERSION_MINOR * 100 + KDRT_VERSION_PATCH)
+
+#if defined(_WIN32)
+#  define KDRT_API __declspec(dllimport)
+#elif defined(__GNUC__) && defined(KDRT_BUILDING_LIBRARY)
+#  define KDRT_API __attribute__((visibility("default")))
+#else
+#  define KDRT_API
+#endif
+
+/** Index meaning "none": the prim of a missed ray, an absent material or normal. */
+#define KDRT_INVALID_ID 0xffffffffu
+
+/* ------------------------------------------------------------------------------------------ */
+/* Version and status                                                                          */
+/* ------------------------------------------------------------------------------------------ */
+
+/** The library's version, "MAJOR.MINOR.PATCH". Static storage; thread-safe. @since 0.1 */
+KDRT_API const char *kdrt_version_string(void);
+
+/** The library's version as KDRT_VERSION_NUMBER encodes it, for run-time checks. @since 0.1 */
+KDRT_API uint32_t kdrt_version_number(void);
+
+/* X(NAME, value, message). Values are published and never change; new codes are appended. */
+#define KDRT_STATUS_MAP(X)                                                                      \
+    X(OK, 0, "success")                                                                         \
+    X(ERR_INVALID_ARGUMENT, -1, "invalid argument")                                             \
+    X(ERR_OUT_OF_MEMORY, -2, "out of memory")                                                   \
+    X(ERR_IO, -3, "input/output error")                                                         \
+    X(ERR_PARSE, -4, "malformed scene file")                                                    \
+    X(ERR_FORMAT, -5, "malformed or inconsistent .kdtree file")                                 \
+    X(ERR_VERSION, -6, "unsupported file format version")                                       \
+    X(ERR_CHECKSUM, -7, "checksum mismatch")                                                    \
+    X(ERR_CANCELLED, -8, "operation cancelled")                                                 \
+    X(ERR_UNSUPPORTED, -9, "unsupported feature")                                               \
+    X(ERR_INVALID_STATE, -10, "operation not allowed in the object's current state")            \
+    X(ERR_LIMIT, -11, "input exceeds a size limit")                                             \
+    X(ERR_INTERNAL, -12, "internal error")
+
+typedef enum kdrt_status {
+#define KDRT_X_ENUM(name, value, message) KDRT_##name = value,
+    KDRT_STATUS_MAP(KDRT_X_ENUM)
+#undef KDRT_X_ENUM
+    KDRT_STATUS_FORCE_INT32 = -0x7fffffff
+} kdrt_status;
+
+/** The enumerator's name, e.g. "KDRT_ERR_PARSE"; "KDRT_UNKNOWN_STATUS" for unknown values.
+ *  Static storage; thread-safe. @since 0.1 */
+KDRT_API const char *kdrt_status_name(kdrt_status status);
+
+/** A short English description of a status, e.g. "malformed scene file". Static storage;
+ *  thread-safe. @since 0.1 */
+KDRT_API const char *kdrt_status_string(kdrt_status status);
+
+/** Detail of the last failure on the calling thread ("" when none). The pointer stays valid
+ *  until the next libkdrt call on this thread. Thread-local; thread-safe. @since 0.1 */
+KDRT_API const char *kdrt_last_error(void);
+
+/* ------------------------------------------------------------------------------------------ */
+/* Handles                                                                                     */
+/* ------------------------------------------------------------------------------------------ */
+
+typedef struct kdrt_scene kdrt_scene;   /**< triangles, materials, lights */
+typedef struct kdrt_tree kdrt_tree;     /**< SAH kD-tree over a scene's triangles */
+typedef struct kdrt_camera kdrt_camera; /**< pinhole camera */
+typedef struct kdrt_job kdrt_job;       /**< asynchronous progressive render */
+
+/** Warning callback used while loading: message is "file:line: text"; borrowed for the call. */
+typedef void (*kdrt_warning_fn)(void *user, const char *message);
+
+/* ------------------------------------------------------------------------------------------ */
+/* Scene: materials                                                                            */
+/* ------------------------------------------------------------------------------------------ */
+
+/** Phong material, after the original design and the MTL format.
+ *
+ *  Colours are linear RGB in [0, inf). The MTL reader fills it as follows:
+ *    Ka -> ambient, Kd -> diffuse, Ks -> specular, Ke -> emission, Ns -> shininess,
+ *    Ni -> ior, d -> transparency = 1 - d, Tr -> transparency, Tf -> transmission_filter.
+ *  and then `illum` (kept in illum) decides which effects are on:
+ *    0   colour = Kd only, no lighting (reflectivity 0, transparency 0, specular 0)
+ *    1   diffuse + ambient (specular forced to 0)
+ *    2   Phong: ambient + diffuse + specular highlights
+ *    3   2 + mirror reflection, reflectivity = max component of Ks
+ *    4   3 + transparency ("glass"), refraction off (ior forced to 1)
+ *    5   like 3 (Fresnel reflection is approximated by the same mirror term)
+ *    6   2 + refraction with ior, reflectivity = max(Ks)
+ *    7   like 6 (Fresnel approximated)
+ *    8   like 3 (reflection without ray-traced recursion in the spec; we trace it)
+ *    9   like 4
+ *  An MTL file without `illum` gives illum 2. For illum 4, 6, 7 and 9 without `d` or `Tr`,
+ *  transparency is the largest component of Tf when Tf is given, else 1 (clear glass). Values
+ *  outside the documented ranges are clamped by
+ *  the renderer, not rejected, except NaN, which kdrt_scene_add_material() rejects. */
+typedef struct kdrt_material {
+    float ambient[3];             /**< Ka, default 0 0 0 */
+    float diffuse[3];             /**< Kd, default 0.8 0.8 0.8 */
+    float specular[3];            /**< Ks, default 0 0 0 */
+    float emission[3];            /**< Ke, default 0 0 0; non-zero makes triangles area lights */
+    float transmission_filter[3]; /**< Tf, default 1 1 1 */
+    float shininess;              /**< Ns, Phong exponent, default 10 */
+    float reflectivity;           /**< fraction of mirror reflection in [0, 1], default 0 */
+    float transparency;           /**< fraction transmitted in [0, 1], default 0 */
+    float ior;                    /**< Ni, index of refraction, default 1 */
+    int32_t illum;                /**< MTL illumination model 0..9, default 2 */
+} kdrt_material;
+
+/** Fill m with the defaults listed above. @since 0.1 */
+KDRT_API void kdrt_material_init(kdrt_material *m);
+
+/* ------------------------------------------------------------------------------------------ */
+/* Scene: lights                                                                               */
+/* ------------------------------------------------------------------------------------------ */
+
+typedef enum kdrt_light_type {
+    KDRT_LIGHT_POINT = 0,     /**< position */
+    KDRT_LIGHT_SPOT = 1,      /**< position, direction, cone_angle, spot_exponent */
+    KDRT_LIGHT_AREA = 2,      /**< parallelogram: position (a corner), edge_u, edge_v */
+    KDRT_LIGHT_TRIANGLES = 3  /**< the emissive triangles of one material (material) */
+} kdrt_light_type;
+
+/** A light source. Radiance reaching a point at distance d is
+ *      color * intensity / (attenuation[0] + attenuation[1]*d + attenuation[2]*d*d)
+ *  times, for spots, max(0, cos(angle to direction))^spot_exponent inside the cone and 0 outside.
+ *  Area lights shade by stratified sampling over their surface (soft shadows). */
+typedef struct kdrt_light {
+    int32_t type;           /**< kdrt_light_type */
+    uint32_t material;      /**< KDRT_LIGHT_TRIANGLES: emissive material index */
+    float position[3];      /**< point/spot: position; area: one corner */
+    float direction[3];     /**< spot: axis of the cone (need not be normalised) */
+    float edge_u[3];        /**< area: first edge from the corner */
+    float edge_v[3];        /**< area: second edge from the corner */
+    float color[3];         /**< linear RGB, default 1 1 1 */
+    float intensity;        /**< scale of color, default 1 */
+    float attenuation[3];   /**< a, b, c of 1/(a + b d + c d^2), default 1 0 0 */
+    float cone_angle;       /**< spot: half angle of the cone in radians, default pi/4 */
+    float spot_exponent;    /**< spot: fall-off exponent towards the cone's edge, default 1 */
+} kdrt_light;
+
+/** Fill l with a white unit point light at the origin with no distance fall-off. @since 0.1 */
+KDRT_API void kdrt_light_init(kdrt_light *l);
+
+/* ------------------------------------------------------------------------------------------ */
+/* Scene                                                                                       */
+/* ------------------------------------------------------------------------------------------ */
+
+/** Options for kdrt_scene_load(). Initialise with kdrt_load_options_init(). */
+typedef struct kdrt_load_options {
+    kdrt_warning_fn warning;   /**< called for each warning (missing MTL, ...); may be NULL */
+    void *warning_user;        /**< passed to warning */
+    uint32_t flags;            /**< KDRT_LOAD_* bits */
+    uint32_t reserved;         /**< must be 0 */
+} kdrt_load_options;
+
+#define KDRT_LOAD_IGNORE_NORMALS   0x1u /**< drop vn data (geometric normals are used) */
+#define KDRT_LOAD_IGNORE_TEXCOORDS 0x2u /**< drop vt data */
+#define KDRT_LOAD_IGNORE_MTL       0x4u /**< do not read mtllib files; default material only */
+
+/** Fill o with defaults (no warning callback, no flags). @since 0.1 */
+KDRT_API void kdrt_load_options_init(kdrt_load_options *o);
+
+/** Load a Wavefront OBJ file (".obj", or gzip-compressed ".obj.gz") with its MTL libraries.
+ *  Polygons are triangulated (ear clipping, correct for concave polygons); negative indices,
+ *  CRLF and tabs are accepted; a missing MTL file is a warning and its materials become the
+ *  default material. Per-vertex normals and texture coordinates are kept only when present.
+ *  @param options  may be NULL for defaults
+ *  @param out      receives a new scene with one reference; set to NULL on failure
+ *  @return KDRT_ERR_IO (cannot open/read), KDRT_ERR_PARSE (malformed line; kdrt_last_error()
+ *          says "file:line: what"), KDRT_ERR_LIMIT (more than 2^31 elements or an overlong
+ *          line), KDRT_ERR_OUT_OF_MEMORY, KDRT_ERR_INVALID_ARGUMENT (NULL path or out).
+ *  Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_load(const char *path, const kdrt_load_options *options,
+                                     kdrt_scene **out);
+
+/** Create an empty scene (no triangles, no materials, no lights). @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_create(kdrt_scene **out);
+
+/** Add one reference to scene. NULL is ignored. Thread-safe. @since 0.1 */
+KDRT_API void kdrt_scene_retain(kdrt_scene *scene);
+
+/** Drop one reference; the last one frees the scene. NULL is ignored. Thread-safe. @since 0.1 */
+KDRT_API void kdrt_scene_release(kdrt_scene *scene);
+
+/** Append a triangle mesh, copying the arrays.
+ *  @param positions     vertex_count * 3 floats (x y z), finite
+ *  @param vertex_count  number of vertices
+ *  @param indices       triangle_count * 3 vertex indices (< vertex_count)
+ *  @param normals       NULL, or vertex_count * 3 floats: per-vertex shading normals
+ *  @param texcoords     NULL, or vertex_count * 2 floats: per-vertex (u, v)
+ *  @param material      material index for all these triangles (< material count), or
+ *                       KDRT_INVALID_ID for the default material
+ *  @param first_triangle  if not NULL, receives the scene-wide index of the first new triangle
+ *  @return KDRT_ERR_INVALID_ARGUMENT (NULL arrays, index out of range, NaN/Inf coordinates),
+ *          KDRT_ERR_INVALID_STATE (a tree was already built from this scene: scenes are frozen
+ *          once indexed), KDRT_ERR_LIMIT, KDRT_ERR_OUT_OF_MEMORY. On failure the scene is
+ *          unchanged. Not thread-safe on the same scene. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_add_mesh(kdrt_scene *scene, const float *positions,
+                                         uint32_t vertex_count, const uint32_t *indices,
+                                         uint32_t triangle_count, const float *normals,
+                                         const float *texcoords, uint32_t material,
+                                         uint32_t *first_triangle);
+
+/** Append a copy of a material; its index is stored in *index (may be NULL). The name is copied
+ *  (NULL or "" gives "material<N>"). Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, NaN fields),
+ *  KDRT_ERR_LIMIT. Not thread-safe on the same scene. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_add_material(kdrt_scene *scene, const kdrt_material *material,
+                                             const char *name, uint32_t *index);
+
+/** Append a copy of a light; its index is stored in *index (may be NULL). Lights may be added
+ *  and removed after a tree is built, but not while a render reads the scene.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, unknown type, NaN fields, material out of range).
+ *  @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_add_light(kdrt_scene *scene, const kdrt_light *light,
+                                          uint32_t *index);
+
+/** Remove light `index`; later lights move down by one. KDRT_ERR_INVALID_ARGUMENT when out of
+ *  range. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_remove_light(kdrt_scene *scene, uint32_t index);
+
+/** Summary of a scene's contents. */
+typedef struct kdrt_scene_info {
+    uint64_t triangle_count;
+    uint64_t vertex_count;    /**< positions */
+    uint64_t normal_count;    /**< 0 when the scene has no per-vertex normals */
+    uint64_t texcoord_count;  /**< 0 when the scene has no texture coordinates */
+    uint32_t material_count;
+    uint32_t light_count;
+    uint32_t warning_count;   /**< warnings reported while loading */
+    uint32_t group_count;     /**< OBJ `g`/`o` names seen */
+    float bounds_min[3];      /**< axis-aligned box of all vertices used by triangles */
+    float bounds_max[3];      /**< (min > max when the scene has no triangles) */
+    uint64_t memory_bytes;    /**< heap bytes held by the scene */
+} kdrt_scene_info;
+
+/** Fill *info. Errors: KDRT_ERR_INVALID_ARGUMENT. Thread-safe for concurrent readers. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_get_info(const kdrt_scene *scene, kdrt_scene_info *info);
+
+/** Copy material `index` into *material. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_get_material(const kdrt_scene *scene, uint32_t index,
+                                             kdrt_material *material);
+
+/** Name of material `index`, or NULL when out of range. Borrowed: valid while the scene lives.
+ *  @since 0.1 */
+KDRT_API const char *kdrt_scene_material_name(const kdrt_scene *scene, uint32_t index);
+
+/** Replace material `index` with a copy of *material (e.g. a material override from a tool).
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT. Not while a render reads the scene. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_set_material(kdrt_scene *scene, uint32_t index,
+                                             const kdrt_material *material);
+
+/** Copy light `index` into *light. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_get_light(const kdrt_scene *scene, uint32_t index,
+                                          kdrt_light *light);
+
+/** Triangle `index`: its three vertex positions (9 floats, x y z per vertex) and its material
+ *  index (KDRT_INVALID_ID for the default material); either out-pointer may be NULL.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT. Thread-safe for concurrent readers. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_get_triangle(const kdrt_scene *scene, uint64_t index,
+                                             float vertices[9], uint32_t *material);
+
+/** Borrow the scene's arrays without copying: positions (vertex_count*3 floats) and the triangle
+ *  vertex indices (triangle_count*3). Valid while the scene lives and is not modified.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_get_arrays(const kdrt_scene *scene, const float **positions,
+                                           const uint32_t **indices);
+
+/* ------------------------------------------------------------------------------------------ */
+/* kD-tree                                                                                     */
+/* ------------------------------------------------------------------------------------------ */
+
+/** Build progress: fraction in [0, 1]. Return nonzero to cancel (KDRT_ERR_CANCELLED). May be
+ *  called from any thread of the build, but never from two at once. */
+typedef int (*kdrt_progress_fn)(void *user, double fraction);
+
+/** Options for kdrt_tree_build(). Initialise with kdrt_build_options_init(). */
+typedef struct kdrt_build_options {
+    float cost_traversal;      /**< SAH cost of one traversal step, default in kdrt_build_options_init */
+    float cost_intersect;      /**< SAH cost of one triangle test */
+    float empty_bonus;         /**< lambda in [0, 1): cost reduction for cutting off empty space */
+    uint32_t max_depth;        /**< 0 = automatic (8 + 1.3 log2 N) */
+    uint32_t min_leaf_size;    /**< never split nodes with at most this many triangles */
+    int32_t threads;           /**< 0 = all cores; the tree does not depend on it */
+    kdrt_progress_fn progress; /**< may be NULL */
+    void *progress_user;
+} kdrt_build_options;
+
+/** Fill o with the measured defaults (see BENCHMARKS.md). @since 0.1 */
+KDRT_API void kdrt_build_options_init(kdrt_build_options *o);
+
+/** Build an SAH kD-tree over all triangles of scene. The tree retains the scene, which is then
+ *  frozen (no more meshes). Deterministic: the same scene and options give the same tree for
+ *  any thread count. Errors: KDRT_ERR_INVALID_ARGUMENT, KDRT_ERR_CANCELLED,
+ *  KDRT_ERR_OUT_OF_MEMORY. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_build(kdrt_scene *scene, const kdrt_build_options *options,
+                                     kdrt_tree **out);
+
+/** Add one reference to tree; NULL is ignored. Thread-safe. @since 0.1 */
+KDRT_API void kdrt_tree_retain(kdrt_tree *tree);
+/** Drop one reference; the last frees the tree and releases its scene. NULL ok. @since 0.1 */
+KDRT_API void kdrt_tree_release(kdrt_tree *tree);
+
+/** The scene a tree indexes. Borrowed: valid while the tree lives. NULL for NULL. @since 0.1 */
+KDRT_API kdrt_scene *kdrt_tree_scene(const kdrt_tree *tree);
+
+/** Statistics of a built or loaded tree. */
+typedef struct kdrt_tree_stats {
+    uint64_t node_count;          /**< inner nodes + leaves */
+    uint64_t leaf_count;
+    uint64_t empty_leaf_count;
+    uint64_t triangle_refs;       /**< entries in the leaf lists (after clipping) */
+    uint64_t bytes;               /**< nodes + leaf lists + triangle data */
+    uint32_t max_depth;
+    uint32_t reserved;
+    double average_leaf_depth;
+    double average_leaf_triangles; /**< over non-empty leaves */
+    double sah_cost;              /**< expected cost of a random ray, relative units */
+    double build_seconds;         /**< 0 for a tree loaded from a file */
+} kdrt_tree_stats;
+
+/** Fill *stats. Errors: KDRT_ERR_INVALID_ARGUMENT. Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_get_stats(const kdrt_tree *tree, kdrt_tree_stats *stats);
+
+/** A ray: points org + t*dir for t in [tnear, tfar]. dir need not be normalised; t is in units
+ *  of |dir|. 32 bytes. */
+typedef struct kdrt_ray {
+    float org[3];
+    float tnear;
+    float dir[3];
+    float tfar;
+} kdrt_ray;
+
+/** Closest hit: prim is the scene-wide triangle index, KDRT_INVALID_ID on a miss (t is then
+ *  INFINITY); (u, v) are barycentrics: hit = (1-u-v) v0 + u v1 + v v2. 16 bytes. */
+typedef struct kdrt_hit {
+    float t;
+    float u;
+    float v;
+    uint32_t prim;
+} kdrt_hit;
+
+/** Closest hit of one ray in [tnear, tfar]. The test is watertight: a ray through a shared edge
+ *  or vertex of a closed mesh always hits one of the triangles. A ray with NaN components or a
+ *  zero direction misses. Errors: KDRT_ERR_INVALID_ARGUMENT (NULL). Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_intersect(const kdrt_tree *tree, const kdrt_ray *ray,
+                                         kdrt_hit *hit);
+
+/** Any hit in [tnear, tfar]: *occluded = 1 if some triangle is hit, else 0. Thread-safe.
+ *  @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_occluded(const kdrt_tree *tree, const kdrt_ray *ray,
+                                        int32_t *occluded);
+
+/** A batch of rays in structure-of-arrays form, so numpy arrays pass without copies. All arrays
+ *  are borrowed for the duration of the call. */
+typedef struct kdrt_ray_batch {
+    size_t count;
+    const float *org;    /**< count*3 floats */
+    const float *dir;    /**< count*3 floats */
+    const float *tnear;  /**< count floats, or NULL for tnear_all */
+    const float *tfar;   /**< count floats, or NULL for tfar_all */
+    float tnear_all;
+    float tfar_all;
+} kdrt_ray_batch;
+
+/** Closest hits of a batch: any output array may be NULL (not wanted). t[i] = INFINITY and
+ *  prim[i] = KDRT_INVALID_ID on a miss. threads: 0 = all cores, 1 = the calling thread only.
+ *  Results do not depend on threads. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_intersect_batch(const kdrt_tree *tree, const kdrt_ray_batch *rays,
+                                               float *t, uint32_t *prim, float *u, float *v,
+                                               int32_t threads);
+
+/** Any hits of a batch: occluded[i] = 1 or 0. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_occluded_batch(const kdrt_tree *tree, const kdrt_ray_batch *rays,
+                                              uint8_t *occluded, int32_t threads);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* KDRT_H */

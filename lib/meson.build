@@ -1,0 +1,68 @@
+# Sources of libkdrt, one group per subsystem.
+# While subsystems land in parallel, a listed file that does not exist yet is skipped.
+fs = import('fs')
+kdrt_sources = []
+foreach f : [
+    'api/scene.c',
+    'api/tree.c',
+    'api/query.c',
+    'api/render.c',
+    'camera/camera.c',
+    'core/status.c',
+    'core/util.c',
+    'io/obj.c',
+    'io/mtl.c',
+    'io/text.c',
+    'io/kdtree_file.c',
+    'kdtree/build.c',
+    'kdtree/triangle.c',
+    'kdtree/traverse.c',
+    'render/shade.c',
+    'render/sample.c',
+    'render/frame.c',
+    'render/image.c',
+    'scene/scene.c',
+  ]
+  if fs.exists(f)
+    kdrt_sources += files(f)
+  endif
+endforeach
+
+kdrt_deps = [m_dep, thread_dep, openmp_dep, cglm_dep, zlib_dep, xxhash_dep, stb_dep]
+kdrt_c_args = ['-DKDRT_BUILDING_LIBRARY']
+if get_option('native')
+  kdrt_c_args += ['-march=native']
+endif
+
+mapfile = meson.current_source_dir() / 'kdrt.map'
+
+# Static variant: everything visible, for internal unit tests.
+kdrt_static = static_library('kdrt_internal', kdrt_sources,
+  include_directories: [inc_public, inc_lib],
+  c_args: kdrt_c_args,
+  dependencies: kdrt_deps,
+  pic: true)
+
+kdrt_shared = shared_library('kdrt', kdrt_sources,
+  include_directories: [inc_public, inc_lib],
+  c_args: kdrt_c_args,
+  dependencies: kdrt_deps,
+  gnu_symbol_visibility: 'hidden',
+  link_args: ['-Wl,--version-script=' + mapfile, '-Wl,--no-undefined'],
+  link_depends: mapfile,
+  version: meson.project_version(),
+  soversion: kdrt_major,
+  install: true)
+
+install_headers('../include/kdrt.h')
+
+kdrt_dep = declare_dependency(link_with: kdrt_shared, include_directories: inc_public)
+kdrt_internal_dep = declare_dependency(link_with: kdrt_static,
+  include_directories: [inc_public, inc_lib],
+  dependencies: kdrt_deps)
+
+pkg = import('pkgconfig')
+pkg.generate(kdrt_shared,
+  name: 'kdrt',
+  description: 'SAH kD-tree ray tracing of triangle scenes',
+  filebase: 'kdrt')
