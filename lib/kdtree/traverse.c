@@ -1,0 +1,222 @@
+/* traverse.c - stack-based front-to-back kD-tree traversal with early exit.
+ *
+ * The classic recursive ray segment traversal (Havran's TA_B^rec, Wald's thesis sec. 7.2): each
+ * stack entry is a subtree with the parametric interval [tmin, tmax] of the ray inside its cell.
+ *
+ * Correctness rules, which together make the tree as watertight as the triangle test:
+ *  - Leaves test their triangles against [ray.tnear, best_t], not against the leaf's interval,
+ *    and the walk stops only once best_t <= the leaf's tmax. A hit found outside the current
+ *    cell is therefore never rejected; it is kept until a cell beyond it proves nothing nearer
+ *    can follow. Perfect-split clipping (a triangle referenced only by the cells it overlaps)
+ *    cannot lose a hit this way.
+ *  - The near child is chosen by the sign of the direction, not by comparing t values, so a
+ *    direction component of +-0 (inverse +-inf) still yields the right child; when the origin
+ *    lies exactly in the split plane and the direction is parallel to it, (split - org) * inf
+ *    is NaN and both children are visited, since the ray runs along their common face.
+ *  - Children whose interval is empty only by rounding are still visited: the split distance
+ *    is compared with a per-axis slack of 8 ulp of the coordinates' magnitude, in t units,
+ *    which bounds the rounding of (split - org) * inv_dir. */
+#include "kdtree/traverse.h"
+
+#include <float.h>
+
+typedef struct stack_entry {
+    uint32_t node;
+    float tmin, tmax;
+} stack_entry;
+
+typedef struct ray_setup {
+    kdrt__wt_ray tri_ray;
+    float inv[3];
+    float slack[3];
+    uint32_t sign[3]; /* 1 when dir[axis] is negative (including -0): the near child is the right one */
+    float t0, t1;     /* the ray clipped to the tree's bounds */
+} ray_setup;
+
+static inline float max3f(float a, float b, float c)
+{
+    float m = a > b ? a : b;
+    return m > c ? m : c;
+}
+
+/* Validate the ray and clip it to the bounds (slab test). 0: the ray misses. */
+static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt_ray *ray)
+{
+    const float *o = ray->org, *d = ray->dir;
+    const float om = fabsf(o[0]) + fabsf(o[1]) + fabsf(o[2]);
+    const float dm = fabsf(d[0]) + fabsf(d[1]) + fabsf(d[2]);
+    /* written so that NaN fails every test */
+    if (!(om < INFINITY) || !(dm > 0.0f && dm < INFINITY) || !(ray->tnear <= ray->tfar)) return 0;
+    if (tree->node_count == 0 || tree->triangle_count == 0) return 0;
+    float t0 = ray->tnear, t1 = ray->tfar;
+    for (int a = 0; a < 3; a++) {
+        const float lo = tree->bounds_min[a], hi = tree->bounds_max[a];
+        s->sign[a] = signbit(d[a]) ? 1u : 0u;
+        s->inv[a] = 1.0f / d[a];
+        if (d[a] == 0.0f) {
+            /* parallel to the slab: inside or a miss; no t constraint */
+            if (o[a] < lo || o[a] > hi) return 0;
+            s->slack[a] = 0.0f;
+            continue;
+        }
+        const float slack = 8.0f * FLT_EPSILON * max3f(fabsf(o[a]), fabsf(lo), fabsf(hi)) * fabsf(s->inv[a]);
+        s->slack[a] = slack;
+        const float ta = (lo - o[a]) * s->inv[a], tb = (hi - o[a]) * s->inv[a];
+        const float tn = (ta < tb ? ta : tb) - slack, tf = (ta < tb ? tb : ta) + slack;
+        if (tn > t0) t0 = tn; /* NaN (denormal direction) leaves the interval unchanged */
+        if (tf < t1) t1 = tf;
+    }
+    if (!(t0 <= t1)) return 0;
+    s->t0 = t0;
+    s->t1 = t1;
+    kdrt__wt_ray_init(&s->tri_ray, o, d);
+    return 1;
+}
+
+/* Exhaustive loop over every triangle, used only if the tree is deeper than the stack. */
+static int brute_force(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test, int any,
+                       const kdrt__wt_ray *r, float tnear, float tfar, kdrt_hit *hit)
+{
+    int found = 0;
+    for (uint32_t i = 0; i < tree->triangle_count; i++) {
+        float t, u, v;
+        if (kdrt__tri_hit(test, &tris[i], r, tnear, tfar, &t, &u, &v)) {
+            if (any) return 1;
+            found = 1;
+            tfar = t;
+            hit->t = t;
+            hit->u = u;
+            hit->v = v;
+            hit->prim = i;
+        }
+    }
+    return found;
+}
+
+/* The walk, instantiated per (test, any) with constant arguments. */
+static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree, const kdrt__tri *tris,
+                                                          const kdrt__tri_test test, const int any,
+                                                          const kdrt_ray *ray, kdrt_hit *hit)
+{
+    ray_setup s;
+    if (!ray_setup_init(&s, tree, ray)) return 0;
+    const float *org = s.tri_ray.org;
+    const kdrt__node *nodes = tree->nodes;
+    const uint32_t *refs = tree->leaf_refs;
+    stack_entry stack[KDRT__TRAVERSE_STACK];
+    int sp = 0, overflow = 0;
+    uint32_t idx = 0;
+    float tmin = s.t0, tmax = s.t1;
+    const float tnear = ray->tnear;
+    float best_t = ray->tfar, best_u = 0.0f, best_v = 0.0f;
+    uint32_t best_prim = KDRT_INVALID_ID;
+
+    for (;;) {
+        kdrt__node n = nodes[idx];
+        uint32_t axis = n.bits & 3u;
+        while (axis != KDRT__NODE_LEAF) {
+            const float tsplit = (n.word.split - org[axis]) * s.inv[axis];
+            const uint32_t first = n.bits >> 2, sign = s.sign[axis];
+            const uint32_t near = first + sign, far = first + (sign ^ 1u);
+            const float slack = s.slack[axis];
+            /* negated comparisons: a NaN split distance (ray in the plane) visits both */
+            const int need_near = !(tsplit < tmin - slack);
+            const int need_far = !(tsplit > tmax + slack);
+            if (need_near && need_far) {
+                const float far_min = tsplit - slack > tmin ? tsplit - slack : tmin;
+                const float near_max = tsplit + slack < tmax ? tsplit + slack : tmax;
+                if (KDRT__LIKELY(sp < KDRT__TRAVERSE_STACK)) {
+                    stack[sp].node = far;
+                    stack[sp].tmin = far_min;
+                    stack[sp].tmax = tmax;
+                    sp++;
+                } else {
+                    overflow = 1;
+                }
+                tmax = near_max;
+                idx = near;
+            } else {
+                idx = need_near ? near : far;
+            }
+            n = nodes[idx];
+            axis = n.bits & 3u;
+        }
+
+        const uint32_t count = n.word.prim_count;
+        const uint32_t *leaf = refs + (n.bits >> 2);
+        for (uint32_t i = 0; i < count; i++) {
+            const uint32_t prim = leaf[i];
+            float t, u, v;
+            if (kdrt__tri_hit(test, &tris[prim], &s.tri_ray, tnear, best_t, &t, &u, &v)) {
+                if (any) return 1;
+                best_t = t;
+                best_u = u;
+                best_v = v;
+                best_prim = prim;
+            }
+        }
+        /* nothing in a later cell can be nearer than a hit at or before this cell's end */
+        if (!any && best_prim != KDRT_INVALID_ID && best_t <= tmax) break;
+        if (sp == 0) break;
+        sp--;
+        idx = stack[sp].node;
+        tmin = stack[sp].tmin;
+        tmax = stack[sp].tmax;
+        /* entries are ordered front to back: all remaining cells start beyond the hit */
+        if (!any && best_prim != KDRT_INVALID_ID && best_t < tmin) break;
+    }
+
+    if (KDRT__UNLIKELY(overflow)) {
+        kdrt_hit bf;
+        if (any) return brute_force(tree, tris, test, 1, &s.tri_ray, tnear, ray->tfar, &bf);
+        if (brute_force(tree, tris, test, 0, &s.tri_ray, tnear, ray->tfar, &bf)) {
+            *hit = bf;
+            return 1;
+        }
+        return 0;
+    }
+    if (best_prim == KDRT_INVALID_ID) return 0;
+    if (!any) {
+        hit->t = best_t;
+        hit->u = best_u;
+        hit->v = best_v;
+        hit->prim = best_prim;
+    }
+    return 1;
+}
+
+static inline void set_miss(kdrt_hit *hit)
+{
+    hit->t = INFINITY;
+    hit->u = 0.0f;
+    hit->v = 0.0f;
+    hit->prim = KDRT_INVALID_ID;
+}
+
+int kdrt__intersect(const kdrt_tree *tree, const kdrt_ray *ray, kdrt_hit *hit)
+{
+    if (traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 0, ray, hit)) return 1;
+    set_miss(hit);
+    return 0;
+}
+
+int kdrt__occluded(const kdrt_tree *tree, const kdrt_ray *ray)
+{
+    return traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 1, ray, NULL);
+}
+
+int kdrt__intersect_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,
+                         const kdrt_ray *ray, kdrt_hit *hit)
+{
+    int found = test == KDRT__TRI_WALD ? traverse(tree, tris, KDRT__TRI_WALD, 0, ray, hit)
+                                       : traverse(tree, tris, KDRT__TRI_WATERTIGHT, 0, ray, hit);
+    if (!found) set_miss(hit);
+    return found;
+}
+
+int kdrt__occluded_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,
+                        const kdrt_ray *ray)
+{
+    return test == KDRT__TRI_WALD ? traverse(tree, tris, KDRT__TRI_WALD, 1, ray, NULL)
+                                  : traverse(tree, tris, KDRT__TRI_WATERTIGHT, 1, ray, NULL);
+}

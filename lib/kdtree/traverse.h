@@ -1,0 +1,31 @@
+/* traverse.h - closest-hit and any-hit queries of one ray against a kD-tree.
+ *
+ * No argument checks and no error reporting: these are the hot paths under the public query
+ * functions (lib/api/query.c) and the renderer. A ray with a NaN or infinite component, a zero
+ * direction, or tnear > tfar misses. Thread-safe: the tree is only read. */
+#ifndef KDRT_TRAVERSE_H
+#define KDRT_TRAVERSE_H
+
+#include "kdtree/kdtree.h"
+#include "kdtree/triangle.h"
+
+/* Deepest tree the traversal stack holds without falling back to a brute-force loop (which is
+ * correct but slow). Builders should cap the depth here. */
+#define KDRT__TRAVERSE_STACK 64
+
+/* Closest hit in [ray->tnear, ray->tfar] with the tree's own triangle records. Returns 1 and
+ * fills *hit on a hit; on a miss returns 0 and sets hit->t = INFINITY, prim = KDRT_INVALID_ID,
+ * u = v = 0. */
+int kdrt__intersect(const kdrt_tree *tree, const kdrt_ray *ray, kdrt_hit *hit);
+
+/* 1 when some triangle is hit in [ray->tnear, ray->tfar]. */
+int kdrt__occluded(const kdrt_tree *tree, const kdrt_ray *ray);
+
+/* The same with a caller-supplied record array built by kdrt__tris_build_as(tree->scene, test),
+ * so the benchmark and the tests can compare the triangle tests on one tree. */
+int kdrt__intersect_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,
+                         const kdrt_ray *ray, kdrt_hit *hit);
+int kdrt__occluded_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,
+                        const kdrt_ray *ray);
+
+#endif

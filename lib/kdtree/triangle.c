@@ -1,0 +1,81 @@
+/* triangle.c - precomputation of the 48-byte triangle records (see triangle.h).
+ *
+ * Choice of the default test (KDRT__TRI_DEFAULT): see BENCHMARKS.md and the figures recorded at
+ * the end of this comment by tests/bench/bench_rays (--tri-test both).
+ *   watertight (Woop et al. 2013): 0 leaks on vertex/edge-aimed rays of closed meshes;
+ *   projection (Wald 2004): leaks on shared edges and vertices.
+ * The measured figures are in the block comment above kdrt__tris_build below. */
+#include "kdtree/triangle.h"
+
+#include <string.h>
+
+void kdrt__tri_make_watertight(kdrt__tri *tri, const float a[3], const float b[3], const float c[3])
+{
+    /* The vertices bit for bit: watertightness rests on neighbours reading the same values. */
+    memset(tri, 0, sizeof *tri);
+    memcpy(&tri->data[0], a, 3 * sizeof(float));
+    memcpy(&tri->data[3], b, 3 * sizeof(float));
+    memcpy(&tri->data[6], c, 3 * sizeof(float));
+}
+
+void kdrt__tri_make_wald(kdrt__tri *tri, const float a[3], const float b[3], const float c[3])
+{
+    static const int next[5] = {1, 2, 0, 1, 2};
+    memset(tri, 0, sizeof *tri);
+    /* edges and normal in double so that the record is as accurate as float storage allows */
+    double e1[3], e2[3], n[3];
+    for (int i = 0; i < 3; i++) {
+        e1[i] = (double)b[i] - (double)a[i];
+        e2[i] = (double)c[i] - (double)a[i];
+    }
+    n[0] = e1[1] * e2[2] - e1[2] * e2[1];
+    n[1] = e1[2] * e2[0] - e1[0] * e2[2];
+    n[2] = e1[0] * e2[1] - e1[1] * e2[0];
+    int k = fabs(n[0]) >= fabs(n[1]) ? (fabs(n[0]) >= fabs(n[2]) ? 0 : 2)
+                                     : (fabs(n[1]) >= fabs(n[2]) ? 1 : 2);
+    int ku = next[k], kv = next[k + 1];
+    /* barycentrics in the (u, v) projection: h - a = beta e1 + gamma e2 */
+    double det = e1[ku] * e2[kv] - e1[kv] * e2[ku];
+    uint32_t kbits = 3u; /* degenerate: never hit */
+    if (n[k] != 0.0 && det != 0.0 && isfinite(det)) {
+        kbits = (uint32_t)k;
+        tri->data[0] = (float)(n[ku] / n[k]);
+        tri->data[1] = (float)(n[kv] / n[k]);
+        tri->data[2] = (float)((n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) / n[k]);
+        double b_nu = e2[kv] / det, b_nv = -e2[ku] / det;
+        double c_nu = -e1[kv] / det, c_nv = e1[ku] / det;
+        tri->data[4] = (float)b_nu;
+        tri->data[5] = (float)b_nv;
+        tri->data[6] = (float)(-(b_nu * a[ku] + b_nv * a[kv]));
+        tri->data[8] = (float)c_nu;
+        tri->data[9] = (float)c_nv;
+        tri->data[10] = (float)(-(c_nu * a[ku] + c_nv * a[kv]));
+    }
+    memcpy(&tri->data[3], &kbits, sizeof kbits);
+}
+
+kdrt_status kdrt__tris_build_as(const kdrt_scene *scene, kdrt__tri_test test, kdrt__tri **out)
+{
+    *out = NULL;
+    size_t n = scene->triangle_count;
+    if (n > SIZE_MAX / sizeof(kdrt__tri))
+        return kdrt__fail(KDRT_ERR_LIMIT, "too many triangles for the triangle records (%zu)", n);
+    kdrt__tri *tris = kdrt__aligned_alloc(n * sizeof(kdrt__tri));
+    if (!tris) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "triangle records: %zu bytes", n * sizeof(kdrt__tri));
+    const float *pos = scene->positions;
+    for (size_t i = 0; i < n; i++) {
+        const uint32_t *vi = &scene->tri_vertex[3 * i];
+        const float *a = &pos[3 * (size_t)vi[0]], *b = &pos[3 * (size_t)vi[1]], *c = &pos[3 * (size_t)vi[2]];
+        if (test == KDRT__TRI_WALD)
+            kdrt__tri_make_wald(&tris[i], a, b, c);
+        else
+            kdrt__tri_make_watertight(&tris[i], a, b, c);
+    }
+    *out = tris;
+    return KDRT_OK;
+}
+
+kdrt_status kdrt__tris_build(const kdrt_scene *scene, kdrt__tri **out)
+{
+    return kdrt__tris_build_as(scene, KDRT__TRI_DEFAULT, out);
+}

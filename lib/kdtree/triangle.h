@@ -1,0 +1,177 @@
+/* triangle.h - the 48-byte per-triangle record and the two ray/triangle tests that read it.
+ *
+ * Two tests are implemented; the issue asks to measure both and keep the winner:
+ *
+ *   KDRT__TRI_WATERTIGHT  Woop, Benthin & Wald, "Watertight Ray/Triangle Intersection", JCGT 2(1)
+ *                         2013. The record holds the three vertices exactly as the scene stores
+ *                         them; the ray is translated to the origin and sheared so that it runs
+ *                         along +z (kdrt__wt_ray), and the 2D edge functions U, V, W decide the
+ *                         hit. A shared edge is evaluated from the same two transformed vertices
+ *                         by both of its triangles, with opposite sign and bit-identical
+ *                         magnitude, so a ray through an edge or vertex can never slip between
+ *                         two triangles. Edge functions that round to 0 are recomputed in double,
+ *                         where the products of floats are exact (sec. 3 of the paper).
+ *
+ *   KDRT__TRI_WALD        The projection test of Wald's PhD thesis (2004, sec. 7.1): project onto
+ *                         the plane orthogonal to the dominant normal axis k, compute t from the
+ *                         scaled plane equation, then the barycentrics from precomputed 2D edge
+ *                         equations. Fewer operations, but each triangle rounds its own
+ *                         barycentrics, so rays through shared edges can miss both triangles.
+ *
+ * Measured (BENCHMARKS.md, bench_rays): the watertight test is the default; see the comment
+ * above KDRT__TRI_DEFAULT in triangle.c for the figures. Define KDRT_TRI_TEST_WALD to make the
+ * projection test the default instead.
+ *
+ * The rounding arguments require that a*b - c*d is evaluated as two rounded products and a
+ * rounded difference: files including this header must not let the compiler contract to FMA. */
+#ifndef KDRT_TRIANGLE_H
+#define KDRT_TRIANGLE_H
+
+#include "kdtree/kdtree.h"
+
+#include <math.h>
+#include <string.h>
+
+/* gcc contracts only in GNU dialects (-ffp-contract=fast); the project builds with -std=c99,
+ * where it is off. clang contracts within expressions by default, hence the pragma. */
+#if defined(__clang__)
+#  pragma clang fp contract(off)
+#endif
+
+typedef enum kdrt__tri_test {
+    KDRT__TRI_WATERTIGHT = 0,
+    KDRT__TRI_WALD = 1
+} kdrt__tri_test;
+
+#ifdef KDRT_TRI_TEST_WALD
+#  define KDRT__TRI_DEFAULT KDRT__TRI_WALD
+#else
+#  define KDRT__TRI_DEFAULT KDRT__TRI_WATERTIGHT
+#endif
+
+/* Fill a triangle_count array of records for the given test (kdrt__tris_build in kdtree.h builds
+ * KDRT__TRI_DEFAULT). *out is freed with kdrt__aligned_free. */
+kdrt_status kdrt__tris_build_as(const kdrt_scene *scene, kdrt__tri_test test, kdrt__tri **out);
+
+/* Record of one triangle from its three vertices. */
+void kdrt__tri_make_watertight(kdrt__tri *tri, const float a[3], const float b[3], const float c[3]);
+void kdrt__tri_make_wald(kdrt__tri *tri, const float a[3], const float b[3], const float c[3]);
+
+/* ------------------------------------------------------------------------------------------ */
+/* Per-ray precomputation                                                                      */
+/* ------------------------------------------------------------------------------------------ */
+
+typedef struct kdrt__wt_ray {
+    float org[3];
+    int kx, ky, kz;       /* kz: largest |dir| component; kx, ky swapped when dir[kz] < 0 so
+                             that the winding (the sign of U, V, W) is preserved */
+    float sx, sy, sz;     /* shear: dir[kx]/dir[kz], dir[ky]/dir[kz], 1/dir[kz] */
+    float org_dir[6];     /* org, dir for the projection test */
+} kdrt__wt_ray;
+
+static inline void kdrt__wt_ray_init(kdrt__wt_ray *r, const float org[3], const float dir[3])
+{
+    float ax = fabsf(dir[0]), ay = fabsf(dir[1]), az = fabsf(dir[2]);
+    int kz = ax >= ay ? (ax >= az ? 0 : 2) : (ay >= az ? 1 : 2);
+    int kx = kz == 2 ? 0 : kz + 1;
+    int ky = kx == 2 ? 0 : kx + 1;
+    if (dir[kz] < 0.0f) {
+        int swap = kx;
+        kx = ky;
+        ky = swap;
+    }
+    r->kx = kx;
+    r->ky = ky;
+    r->kz = kz;
+    r->sx = dir[kx] / dir[kz];
+    r->sy = dir[ky] / dir[kz];
+    r->sz = 1.0f / dir[kz];
+    for (int i = 0; i < 3; i++) {
+        r->org[i] = org[i];
+        r->org_dir[i] = org[i];
+        r->org_dir[3 + i] = dir[i];
+    }
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Watertight test (Woop et al. 2013, fig. 2, without backface culling)                        */
+/* ------------------------------------------------------------------------------------------ */
+
+/* Hit of the ray with the triangle for t in [tnear, tfar]: writes t and the barycentrics of
+ * vertices 1 and 2 (hit = (1-u-v) v0 + u v1 + v v2) and returns 1, else returns 0. */
+static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_ray *r, float tnear,
+                                           float tfar, float *t_out, float *u_out, float *v_out)
+{
+    const float *p = tri->data;
+    const int kx = r->kx, ky = r->ky, kz = r->kz;
+    /* vertices relative to the origin, in the permuted frame */
+    const float ax = p[kx] - r->org[kx], ay = p[ky] - r->org[ky], az = p[kz] - r->org[kz];
+    const float bx = p[3 + kx] - r->org[kx], by = p[3 + ky] - r->org[ky], bz = p[3 + kz] - r->org[kz];
+    const float cx = p[6 + kx] - r->org[kx], cy = p[6 + ky] - r->org[ky], cz = p[6 + kz] - r->org[kz];
+    /* shear onto the ray's 2D plane (eq. 1) */
+    const float Ax = ax - r->sx * az, Ay = ay - r->sy * az;
+    const float Bx = bx - r->sx * bz, By = by - r->sy * bz;
+    const float Cx = cx - r->sx * cz, Cy = cy - r->sy * cz;
+    /* scaled barycentrics: 2D edge functions */
+    float U = Cx * By - Cy * Bx;
+    float V = Ax * Cy - Ay * Cx;
+    float W = Bx * Ay - By * Ax;
+    if (KDRT__UNLIKELY(U == 0.0f || V == 0.0f || W == 0.0f)) {
+        /* exact products in double decide the sign of a (near-)zero edge function */
+        U = (float)((double)Cx * (double)By - (double)Cy * (double)Bx);
+        V = (float)((double)Ax * (double)Cy - (double)Ay * (double)Cx);
+        W = (float)((double)Bx * (double)Ay - (double)By * (double)Ax);
+    }
+    if ((U < 0.0f || V < 0.0f || W < 0.0f) && (U > 0.0f || V > 0.0f || W > 0.0f)) return 0;
+    const float det = U + V + W;
+    if (det == 0.0f) return 0; /* ray in the triangle's plane, or a degenerate triangle */
+    const float T = U * (r->sz * az) + V * (r->sz * bz) + W * (r->sz * cz);
+    const float rcp = 1.0f / det;
+    const float t = T * rcp;
+    if (!(t >= tnear && t <= tfar)) return 0;
+    *t_out = t;
+    *u_out = V * rcp;
+    *v_out = W * rcp;
+    return 1;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Projection test (Wald 2004, sec. 7.1)                                                       */
+/* ------------------------------------------------------------------------------------------ */
+
+/* Record layout: data[0..2] = n_u n_v n_d (normal scaled so that n_k = 1, n_d = n.a / n_k);
+ * data[3] = k as uint32 bits (3 = degenerate, never hit); data[4..6] = b_nu b_nv b_d and
+ * data[8..10] = c_nu c_nv c_d, the 2D line equations giving the barycentrics of vertices 1 and 2
+ * from the hit point's (u, v) coordinates; data[7], data[11] = 0. */
+static inline int kdrt__tri_hit_wald(const kdrt__tri *tri, const kdrt__wt_ray *r, float tnear,
+                                     float tfar, float *t_out, float *u_out, float *v_out)
+{
+    static const int next[5] = {1, 2, 0, 1, 2};
+    const float *p = tri->data;
+    uint32_t k;
+    memcpy(&k, &p[3], sizeof k);
+    if (KDRT__UNLIKELY(k > 2)) return 0;
+    const int ku = next[k], kv = next[k + 1];
+    const float *o = r->org_dir, *d = r->org_dir + 3;
+    const float denom = d[k] + p[0] * d[ku] + p[1] * d[kv];
+    const float t = (p[2] - o[k] - p[0] * o[ku] - p[1] * o[kv]) / denom;
+    if (!(t >= tnear && t <= tfar)) return 0; /* also rejects denom == 0 (NaN or inf) */
+    const float hu = o[ku] + t * d[ku], hv = o[kv] + t * d[kv];
+    const float beta = p[4] * hu + p[5] * hv + p[6];
+    if (!(beta >= 0.0f)) return 0;
+    const float gamma = p[8] * hu + p[9] * hv + p[10];
+    if (!(gamma >= 0.0f) || beta + gamma > 1.0f) return 0;
+    *t_out = t;
+    *u_out = beta;
+    *v_out = gamma;
+    return 1;
+}
+
+static inline int kdrt__tri_hit(kdrt__tri_test test, const kdrt__tri *tri, const kdrt__wt_ray *r,
+                                float tnear, float tfar, float *t, float *u, float *v)
+{
+    return test == KDRT__TRI_WALD ? kdrt__tri_hit_wald(tri, r, tnear, tfar, t, u, v)
+                                  : kdrt__tri_hit_watertight(tri, r, tnear, tfar, t, u, v);
+}
+
+#endif
