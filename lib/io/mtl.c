@@ -169,6 +169,19 @@ static void warn_unknown(mtl_reader *r, const char *kw, size_t n)
                r->text.path, (unsigned long long)r->text.line, (int)(n > 40 ? 40 : n), kw);
 }
 
+/* "Ka 0.63 0.065 0.05 # Red": a '#' that starts a word ends the statement. */
+static const char *strip_comment(const char *p, const char *end)
+{
+    for (const char *q = p; q < end; q++) {
+        if (*q == '#' && q > p && kdrt__is_space(q[-1])) {
+            end = q;
+            break;
+        }
+    }
+    while (end > p && kdrt__is_space(end[-1])) end--;
+    return end;
+}
+
 static kdrt_status statement(mtl_reader *r, const char *line, const char *end)
 {
     size_t n = kdrt__token_length(line, end);
@@ -196,6 +209,7 @@ static kdrt_status statement(mtl_reader *r, const char *line, const char *end)
         r->has_dissolve = r->has_filter = false;
         return KDRT_OK;
     }
+    end = strip_comment(p, end);
     bool is_map = (n > 4 && memcmp(kw, "map_", 4) == 0) || keyword_is(kw, n, "bump") ||
                   keyword_is(kw, n, "disp") || keyword_is(kw, n, "decal") || keyword_is(kw, n, "refl") ||
                   keyword_is(kw, n, "norm");
