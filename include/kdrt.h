@@ -431,6 +431,8 @@ KDRT_API kdrt_status kdrt_tree_intersect_batch(const kdrt_tree *tree, const kdrt
 KDRT_API kdrt_status kdrt_tree_occluded_batch(const kdrt_tree *tree, const kdrt_ray_batch *rays,
                                               uint8_t *occluded, int32_t threads);
 
+/* ------------------------------------------------------------------------------------------ */
+/* kD-tree files                                                                               */
 #ifdef __cplusplus
 }
 #endif
