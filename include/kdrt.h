@@ -433,6 +433,80 @@ KDRT_API kdrt_status kdrt_tree_occluded_batch(const kdrt_tree *tree, const kdrt_
 
 /* ------------------------------------------------------------------------------------------ */
 /* kD-tree files                                                                               */
+/* ------------------------------------------------------------------------------------------ */
+
+/* A .kdtree file holds a built tree together with its scene (geometry, materials, lights), so a
+ * tree is built once and loaded many times. The format is specified in spec/kdtree-format.md;
+ * these are the format versions this library writes (and, for the major, reads). */
+#define KDRT_FILE_VERSION_MAJOR 1
+#define KDRT_FILE_VERSION_MINOR 0
+
+/** Write tree and its scene to path as a .kdtree file, atomically: the data go to a temporary
+ *  file in the same directory, which is flushed (fsync) and renamed over path, so path holds
+ *  either its old content or the complete new file; on any failure the temporary file is
+ *  removed. The same scene and build options give a byte-identical file for any thread count
+ *  (nothing machine- or time-dependent is stored; build_seconds is stored as 0). The file is
+ *  created with mode 0644.
+ *  @return KDRT_ERR_INVALID_ARGUMENT (NULL or empty argument), KDRT_ERR_IO (cannot create the
+ *          temporary file, write, flush or rename; "disk full" on ENOSPC/EDQUOT),
+ *          KDRT_ERR_OUT_OF_MEMORY, KDRT_ERR_UNSUPPORTED (big-endian host).
+ *  Thread-safe (the tree is only read). @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_save(const kdrt_tree *tree, const char *path);
+
+/** Load a .kdtree file written by kdrt_tree_save(). The file is memory-mapped read-only and its
+ *  arrays (nodes, leaf lists, triangle records, vertices, index arrays) are used in place, without
+ *  a copy or a rebuild; materials and lights are copied to the heap. Before anything is handed
+ *  out, everything the spec requires is verified: magic number, version, header and section
+ *  table, every offset and size against the file size, 64-byte alignment, the xxHash (XXH3)
+ *  checksums of the header and of every section, and the structure (indices in range, no
+ *  cycles, depth at most 64, splits inside their cells), so a damaged file gives an error, never
+ *  a crash or a tree that later reads out of bounds. A file of a newer minor version is read
+ *  (unknown sections are skipped). The new tree owns a new, frozen scene (kdrt_tree_scene());
+ *  tree and scene share the mapping, which is unmapped when both are released, in either order.
+ *  The file must not be truncated or rewritten in place while loaded (replacing it with
+ *  kdrt_tree_save(), which renames, is safe). Statistics come from the file, build_seconds 0.
+ *  @param out  receives the tree with one reference; set to NULL on failure
+ *  @return KDRT_ERR_IO (cannot open or map), KDRT_ERR_FORMAT (malformed or inconsistent),
+ *          KDRT_ERR_VERSION (another major version), KDRT_ERR_CHECKSUM (a checksum or the scene
+ *          hash does not match), KDRT_ERR_UNSUPPORTED (triangle records of a test this build does
+ *          not use; big-endian host), KDRT_ERR_OUT_OF_MEMORY, KDRT_ERR_INVALID_ARGUMENT (NULL).
+ *          kdrt_last_error() names the file and the rule, e.g. "a.kdtree: section 'nodes' offset
+ *          4096 + size 800 beyond file size 2048". Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_load(const char *path, kdrt_tree **out);
+
+/** Run every check of kdrt_tree_load() on a file, then unmap it; nothing is kept. Same errors as
+ *  kdrt_tree_load(). Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_verify_file(const char *path);
+
+/** Flag of kdrt_tree_file_info(): describe the file as a JSON object instead of text. */
+#define KDRT_FILE_INFO_JSON 0x1u
+
+/** Verify a .kdtree file (as kdrt_tree_verify_file()) and describe it: format version, size,
+ *  flags, scene hash, counts, bounds, build parameters, statistics and the section table (name,
+ *  type, offset, size, checksum). Text is a few aligned lines meant for people; with
+ *  KDRT_FILE_INFO_JSON it is one JSON object (keys format_version, file_size, flags, scene_hash,
+ *  sections, unknown_sections, counts, build, bounds, stats). Like snprintf, at most size bytes
+ *  are written to buf, always NUL-terminated when size > 0, and *needed (may be NULL) receives
+ *  the size the whole description needs, NUL included: call with buf NULL and size 0 to learn it.
+ *  @return the errors of kdrt_tree_verify_file(); KDRT_ERR_INVALID_ARGUMENT for a NULL path,
+ *          NULL buf with size > 0, or unknown flags. Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_file_info(const char *path, uint32_t flags, char *buf, size_t size,
+                                         size_t *needed);
+
+/** Hash of a scene's geometry and materials (positions, normals, texcoords, the per-triangle
+ *  index arrays and the materials with their names; not the lights, which may change after a
+ *  build): XXH3-64 over the scene sections as a .kdtree file stores them (spec, "Scene hash").
+ *  Equal scenes give equal hashes on every machine. Use it to detect a stale file: compare
+ *  kdrt_scene_hash() of a freshly loaded OBJ scene with kdrt_tree_scene_hash() of a loaded tree.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL), KDRT_ERR_OUT_OF_MEMORY. Thread-safe for concurrent
+ *  readers. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_hash(const kdrt_scene *scene, uint64_t *hash);
+
+/** kdrt_scene_hash() of the tree's scene: the same value for a freshly built tree and for that
+ *  tree saved and loaded again (the loader checks the stored hash against it). Errors:
+ *  KDRT_ERR_INVALID_ARGUMENT (NULL), KDRT_ERR_OUT_OF_MEMORY. Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_tree_scene_hash(const kdrt_tree *tree, uint64_t *hash);
+
 #ifdef __cplusplus
 }
 #endif
