@@ -1,0 +1,148 @@
+/* frame.c - the frame loop: OpenMP over tiles with a run-time schedule (the original design's
+ * schedule(runtime), thesis sec. 2.3), per-thread tile buffers, and the adaptive pass, which
+ * the original could not parallelise, split into two parallel passes over the same tiles:
+ *   1. colours at the (w+1) x (h+1) pixel corners of the region,
+ *   2. per pixel, supersampling decided from its own 4 corners only.
+ * Every sample's value depends only on its image position and the options, so the image does
+ * not depend on threads, schedule, tile size or the region rendered. */
+#include "render/render.h"
+
+#include <omp.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Per-thread counters padded to their own cache lines. */
+typedef struct padded_counters {
+    kdrt__counters c;
+    char pad[64 - sizeof(kdrt__counters) % 64];
+} padded_counters;
+
+typedef struct tiling {
+    uint32_t x0, y0, w, h;   /* the grid being tiled (pixels or corners) */
+    uint32_t size, nx, ny;
+} tiling;
+
+static tiling make_tiling(uint32_t x0, uint32_t y0, uint32_t w, uint32_t h, uint32_t size)
+{
+    tiling t = {x0, y0, w, h, size, (w + size - 1) / size, (h + size - 1) / size};
+    return t;
+}
+
+static omp_sched_t omp_kind(int32_t schedule)
+{
+    switch (schedule) {
+    case KDRT_SCHEDULE_STATIC: return omp_sched_static;
+    case KDRT_SCHEDULE_GUIDED: return omp_sched_guided;
+    default: return omp_sched_dynamic;
+    }
+}
+
+/* What one pass computes at grid point (gx, gy) (absolute image coordinates). */
+typedef enum pass_kind { PASS_PIXELS, PASS_CORNERS, PASS_ADAPTIVE } pass_kind;
+
+typedef struct pass {
+    const kdrt__render_ctx *ctx;
+    pass_kind kind;
+    tiling t;
+    float *out;              /* t.w * t.h * 3, row-major */
+    const float *corners;    /* PASS_ADAPTIVE: (t.w+1) * (t.h+1) * 3 corner colours */
+} pass;
+
+static void tile_run(const pass *p, uint32_t tile, float *buf, kdrt__counters *counters)
+{
+    const tiling *t = &p->t;
+    uint32_t tx = tile % t->nx, ty = tile / t->nx;
+    uint32_t lx = tx * t->size, ly = ty * t->size;   /* relative to the grid */
+    uint32_t tw = t->w - lx < t->size ? t->w - lx : t->size;
+    uint32_t th = t->h - ly < t->size ? t->h - ly : t->size;
+    for (uint32_t j = 0; j < th; j++)
+        for (uint32_t i = 0; i < tw; i++) {
+            uint32_t gx = t->x0 + lx + i, gy = t->y0 + ly + j;
+            float *rgb = buf + 3 * ((size_t)j * tw + i);
+            switch (p->kind) {
+            case PASS_PIXELS: kdrt__sample_pixel(p->ctx, gx, gy, rgb, counters); break;
+            case PASS_CORNERS:
+                counters->primary++;
+                kdrt__trace_camera(p->ctx, (float)gx, (float)gy, rgb, counters);
+                break;
+            case PASS_ADAPTIVE: {
+                size_t cw = (size_t)t->w + 1, ci = (size_t)(ly + j) * cw + (lx + i);
+                const float *c = p->corners;
+                kdrt__sample_adaptive(p->ctx, gx, gy, c + 3 * ci, c + 3 * (ci + 1), c + 3 * (ci + cw),
+                                      c + 3 * (ci + cw + 1), rgb, counters);
+                break;
+            }
+            }
+        }
+    for (uint32_t j = 0; j < th; j++)
+        memcpy(p->out + 3 * ((size_t)(ly + j) * t->w + lx), buf + 3 * (size_t)j * tw,
+               3 * sizeof(float) * tw);
+}
+
+static kdrt_status pass_run(const pass *p, int threads, padded_counters *pc)
+{
+    uint32_t tiles = p->t.nx * p->t.ny;
+    int failed = 0;
+    size_t buf_floats = 3 * (size_t)p->t.size * p->t.size;
+#pragma omp parallel num_threads(threads)
+    {
+        float *buf = kdrt__aligned_alloc(buf_floats * sizeof(float));
+        kdrt__counters *mine = &pc[omp_get_thread_num()].c;
+        if (!buf) __atomic_store_n(&failed, 1, __ATOMIC_RELAXED);
+        /* OpenMP 3.0 requires a signed loop variable. */
+#pragma omp for schedule(runtime)
+        for (int64_t i = 0; i < (int64_t)tiles; i++)
+            if (buf) tile_run(p, (uint32_t)i, buf, mine);
+        kdrt__aligned_free(buf);
+    }
+    if (failed) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for tile buffers");
+    return KDRT_OK;
+}
+
+kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32_t y0, uint32_t w,
+                                uint32_t h, float *out, kdrt__counters *counters)
+{
+    const kdrt_render_options *o = &ctx->opt;
+    int threads = kdrt__resolve_threads(o->threads);
+    padded_counters *pc = kdrt__aligned_alloc((size_t)threads * sizeof *pc);
+    if (!pc) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for counters");
+    memset(pc, 0, (size_t)threads * sizeof *pc);
+
+    /* omp_set_schedule changes the calling thread's run-sched-var; restore the caller's. */
+    omp_sched_t old_kind;
+    int old_chunk;
+    omp_get_schedule(&old_kind, &old_chunk);
+    omp_set_schedule(omp_kind(o->schedule), o->chunk > 0 ? (int)o->chunk : 0);
+
+    kdrt_status s;
+    if (o->aa_mode == KDRT_AA_ADAPTIVE) {
+        float *corners = kdrt__malloc_array(((size_t)w + 1) * ((size_t)h + 1), 3 * sizeof(float));
+        if (!corners) {
+            s = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for %ux%u corner colours", w + 1, h + 1);
+        } else {
+            pass pc1 = {ctx, PASS_CORNERS, make_tiling(x0, y0, w + 1, h + 1, o->tile_size), corners, NULL};
+            s = pass_run(&pc1, threads, pc);
+            if (s == KDRT_OK) {
+                pass pc2 = {ctx, PASS_ADAPTIVE, make_tiling(x0, y0, w, h, o->tile_size), out, corners};
+                s = pass_run(&pc2, threads, pc);
+            }
+            free(corners);
+        }
+    } else {
+        pass p = {ctx, PASS_PIXELS, make_tiling(x0, y0, w, h, o->tile_size), out, NULL};
+        s = pass_run(&p, threads, pc);
+    }
+    omp_set_schedule(old_kind, old_chunk);
+
+    memset(counters, 0, sizeof *counters);
+    for (int i = 0; i < threads; i++) {
+        counters->primary += pc[i].c.primary;
+        counters->supersample += pc[i].c.supersample;
+        counters->shadow += pc[i].c.shadow;
+        counters->reflection += pc[i].c.reflection;
+        counters->refraction += pc[i].c.refraction;
+        counters->pixels_supersampled += pc[i].c.pixels_supersampled;
+    }
+    kdrt__aligned_free(pc);
+    return s;
+}

@@ -1,0 +1,96 @@
+/* render.h - the internal renderer: ray-query hooks, shading context, samplers, frame loop. */
+#ifndef KDRT_RENDER_H
+#define KDRT_RENDER_H
+
+#include "camera/camera.h"
+#include "core/core.h"
+#include "scene/scene.h"
+
+/* The two questions the renderer asks of an acceleration structure (closest hit, any hit).
+ * Behind function pointers so the unit tests can check the shading against a brute-force
+ * intersector independently of the kD-tree; one indirect call per ray is noise next to a
+ * traversal. intersect returns true on a hit and fills *hit. */
+typedef struct kdrt__accel {
+    const void *ctx;
+    bool (*intersect)(const void *ctx, const kdrt_ray *ray, kdrt_hit *hit);
+    bool (*occluded)(const void *ctx, const kdrt_ray *ray);
+} kdrt__accel;
+
+/* Ray counters, one set per thread, summed at the end (integer sums: order independent). */
+typedef struct kdrt__counters {
+    uint64_t primary, supersample, shadow, reflection, refraction, pixels_supersampled;
+} kdrt__counters;
+
+/* One light sample source, prepared once per render. */
+typedef struct kdrt__light {
+    kdrt_light light;
+    float dir_unit[3];     /* spot: normalised axis */
+    float cos_cone;        /* spot: cos(cone_angle) */
+} kdrt__light;
+
+/* The emissive triangles of one material used as an area light: a CDF over their areas. */
+typedef struct kdrt__emitter {
+    uint32_t count;
+    uint32_t *tris;        /* scene triangle indices */
+    float *cdf;            /* count entries, increasing, cdf[count-1] == 1 */
+    float total_area;
+    float emission[3];     /* the material's emission times the light's colour and intensity */
+} kdrt__emitter;
+
+typedef struct kdrt__render_ctx {
+    const kdrt_scene *scene;
+    kdrt__accel accel;
+    kdrt_camera camera;              /* a copy: renders never see later camera changes */
+    kdrt_render_options opt;
+    kdrt_material default_material;
+
+    uint32_t light_count;
+    kdrt__light *lights;
+    uint32_t emitter_count;
+    kdrt__emitter *emitters;
+    uint32_t area_grid;              /* s of the s x s area-light samples */
+} kdrt__render_ctx;
+
+/* Set up lights and emitters; ctx->scene, accel, camera and opt must be filled. */
+kdrt_status kdrt__render_ctx_init(kdrt__render_ctx *ctx);
+void kdrt__render_ctx_free(kdrt__render_ctx *ctx);
+
+/* A small counter-based generator: the state is derived from what is being sampled (seed, image
+ * position, path depth), never from a running sequence, so results are tile independent. */
+typedef struct kdrt__rng {
+    uint64_t state;
+} kdrt__rng;
+
+static inline uint64_t kdrt__mix64(uint64_t z)
+{
+    /* SplitMix64's finaliser (Steele, Lea & Flood 2014). */
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+static inline float kdrt__rng_float(kdrt__rng *r)
+{
+    r->state += 0x9e3779b97f4a7c15ull;
+    return (float)(kdrt__mix64(r->state) >> 40) * (1.0f / 16777216.0f); /* [0, 1) */
+}
+
+/* Colour of the ray from image point (x, y): traces the primary ray and everything after it. */
+void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb[3],
+                        kdrt__counters *counters);
+
+/* Colour of pixel (px, py) for the configured AA mode, except adaptive, which needs the corner
+ * grid (kdrt__render_region handles it). */
+void kdrt__sample_pixel(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, float rgb[3],
+                        kdrt__counters *counters);
+
+/* Adaptive supersampling of pixel (px, py) from its 4 corner colours (c00 top-left, c10
+ * top-right, c01 bottom-left, c11 bottom-right). */
+void kdrt__sample_adaptive(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, const float c00[3],
+                           const float c10[3], const float c01[3], const float c11[3], float rgb[3],
+                           kdrt__counters *counters);
+
+/* Render [x0, x0+w) x [y0, y0+h) into out (w*h*3 floats), tiles in parallel with OpenMP. */
+kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32_t y0, uint32_t w,
+                                uint32_t h, float *out, kdrt__counters *counters);
+
+#endif

@@ -1,0 +1,90 @@
+/* sample.c - anti-aliasing: centre sampling, uniform and jittered n x n, and the original
+ * design's adaptive grid supersampling (thesis sec. 1.6.3, fig. 10-12). */
+#include "render/render.h"
+
+#include <string.h>
+
+void kdrt__sample_pixel(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, float rgb[3],
+                        kdrt__counters *counters)
+{
+    const kdrt_render_options *o = &ctx->opt;
+    float x = (float)px, y = (float)py;
+    if (o->aa_mode == KDRT_AA_OFF || o->aa_grid <= 1) {
+        counters->primary++;
+        kdrt__trace_camera(ctx, x + 0.5f, y + 0.5f, rgb, counters);
+        return;
+    }
+    uint32_t n = o->aa_grid;
+    bool jitter = o->aa_mode == KDRT_AA_JITTER;
+    /* Jitter offsets come from a hash of (seed, pixel), independent of the traversal order. */
+    kdrt__rng rng = {kdrt__mix64(o->seed ^ 0x6a09e667f3bcc909ull ^
+                                 kdrt__mix64(((uint64_t)px << 32) | (uint64_t)py))};
+    float sum[3] = {0.0f, 0.0f, 0.0f}, c[3];
+    float inv = 1.0f / (float)n;
+    for (uint32_t j = 0; j < n; j++)
+        for (uint32_t i = 0; i < n; i++) {
+            float ox = jitter ? kdrt__rng_float(&rng) : 0.5f;
+            float oy = jitter ? kdrt__rng_float(&rng) : 0.5f;
+            kdrt__trace_camera(ctx, x + ((float)i + ox) * inv, y + ((float)j + oy) * inv, c, counters);
+            kdrt__v3_add(sum, sum, c);
+        }
+    counters->primary++;
+    counters->supersample += (uint64_t)n * n - 1;
+    counters->pixels_supersampled++;
+    kdrt__v3_scale(rgb, sum, 1.0f / (float)(n * n));
+}
+
+/* "If one of these pixel colours deviates more than 0.1 from one of the others, supersample"
+ * (thesis 1.6.3): the spread max - min per channel, on colours clamped to the displayable
+ * [0, 1] so that differences inside over-exposed areas (a light source) do not split. */
+static bool differ(const float *c[4], float threshold)
+{
+    for (int k = 0; k < 3; k++) {
+        float lo = 1.0f, hi = 0.0f;
+        for (int i = 0; i < 4; i++) {
+            float v = c[i][k];
+            v = v > 0.0f ? (v < 1.0f ? v : 1.0f) : 0.0f;
+            lo = fminf(lo, v);
+            hi = fmaxf(hi, v);
+        }
+        if (hi - lo > threshold) return true;
+    }
+    return false;
+}
+
+/* The quad [x, x+s] x [y, y+s] with corner colours c00 (top left), c10, c01, c11. Returns the
+ * mean colour over the quad: the mean of the corners when they agree or at the depth limit,
+ * else the mean of the 4 sub-quads after tracing the 5 new rays of fig. 10. */
+static void quad(const kdrt__render_ctx *ctx, float x, float y, float s, const float c00[3],
+                 const float c10[3], const float c01[3], const float c11[3], uint32_t depth,
+                 float rgb[3], kdrt__counters *counters)
+{
+    const float *c[4] = {c00, c10, c01, c11};
+    if (depth >= ctx->opt.aa_max_depth || !differ(c, ctx->opt.aa_threshold)) {
+        for (int k = 0; k < 3; k++) rgb[k] = 0.25f * (c00[k] + c10[k] + c01[k] + c11[k]);
+        return;
+    }
+    float h = 0.5f * s;
+    float top[3], bottom[3], left[3], right[3], centre[3];
+    kdrt__trace_camera(ctx, x + h, y, top, counters);
+    kdrt__trace_camera(ctx, x + h, y + s, bottom, counters);
+    kdrt__trace_camera(ctx, x, y + h, left, counters);
+    kdrt__trace_camera(ctx, x + s, y + h, right, counters);
+    kdrt__trace_camera(ctx, x + h, y + h, centre, counters);
+    counters->supersample += 5;
+    float a[3], b[3], cc[3], d[3];
+    quad(ctx, x, y, h, c00, top, left, centre, depth + 1, a, counters);
+    quad(ctx, x + h, y, h, top, c10, centre, right, depth + 1, b, counters);
+    quad(ctx, x, y + h, h, left, centre, c01, bottom, depth + 1, cc, counters);
+    quad(ctx, x + h, y + h, h, centre, right, bottom, c11, depth + 1, d, counters);
+    for (int k = 0; k < 3; k++) rgb[k] = 0.25f * ((a[k] + b[k]) + (cc[k] + d[k]));
+}
+
+void kdrt__sample_adaptive(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, const float c00[3],
+                           const float c10[3], const float c01[3], const float c11[3], float rgb[3],
+                           kdrt__counters *counters)
+{
+    uint64_t before = counters->supersample;
+    quad(ctx, (float)px, (float)py, 1.0f, c00, c10, c01, c11, 0, rgb, counters);
+    if (counters->supersample != before) counters->pixels_supersampled++;
+}

@@ -1,0 +1,447 @@
+/* shade.c - Whitted ray tracing with the Phong reflection model (the formulas are documented in
+ * kdrt.h, "Rendering"): lights, shadows, mirror reflection, Snell refraction. */
+#include "render/render.h"
+
+#include <stdlib.h>
+#include <string.h>
+
+/* Shadow rays stop this fraction short of the light sample, so a sample on an emissive triangle
+ * is not occluded by that triangle itself. */
+#define KDRT__SHADOW_TFAR (1.0f - 1e-4f)
+
+static const float *vertex(const kdrt_scene *s, uint32_t tri, int k)
+{
+    return s->positions + 3 * (size_t)s->tri_vertex[3 * (size_t)tri + (size_t)k];
+}
+
+static float tri_area_normal(const kdrt_scene *s, uint32_t tri, float n[3])
+{
+    float e1[3], e2[3];
+    kdrt__v3_sub(e1, vertex(s, tri, 1), vertex(s, tri, 0));
+    kdrt__v3_sub(e2, vertex(s, tri, 2), vertex(s, tri, 0));
+    kdrt__v3_cross(n, e1, e2);
+    return 0.5f * kdrt__v3_normalize(n);
+}
+
+static const kdrt_material *tri_material(const kdrt__render_ctx *ctx, uint32_t tri)
+{
+    const kdrt_scene *s = ctx->scene;
+    uint32_t m = s->tri_material ? s->tri_material[tri] : KDRT_INVALID_ID;
+    return m < s->material_count ? &s->materials[m] : &ctx->default_material;
+}
+
+static bool emissive(const kdrt_material *m)
+{
+    return m->emission[0] > 0.0f || m->emission[1] > 0.0f || m->emission[2] > 0.0f;
+}
+
+/* Build the emitter of material `mat` (KDRT_INVALID_ID: every emissive material). Returns
+ * false on OOM; an emitter with count 0 is simply unused. */
+static bool emitter_build(const kdrt__render_ctx *ctx, uint32_t mat, const float scale[3], kdrt__emitter *e)
+{
+    const kdrt_scene *s = ctx->scene;
+    memset(e, 0, sizeof *e);
+    size_t n = 0;
+    for (size_t t = 0; t < s->triangle_count; t++) {
+        uint32_t tm = s->tri_material ? s->tri_material[t] : KDRT_INVALID_ID;
+        if (tm == mat && tm < s->material_count) n++;
+    }
+    if (n == 0) return true;
+    e->tris = kdrt__malloc_array(n, sizeof *e->tris);
+    e->cdf = kdrt__malloc_array(n, sizeof *e->cdf);
+    if (!e->tris || !e->cdf) return false;
+    double sum = 0.0;
+    uint32_t k = 0;
+    double *acc = kdrt__malloc_array(n, sizeof *acc);
+    if (!acc) return false;
+    for (size_t t = 0; t < s->triangle_count; t++) {
+        uint32_t tm = s->tri_material ? s->tri_material[t] : KDRT_INVALID_ID;
+        if (tm != mat || tm >= s->material_count) continue;
+        float nrm[3];
+        float a = tri_area_normal(s, (uint32_t)t, nrm);
+        if (!(a > 0.0f)) continue;   /* degenerate triangles emit nothing */
+        sum += a;
+        e->tris[k] = (uint32_t)t;
+        acc[k] = sum;
+        k++;
+    }
+    for (uint32_t i = 0; i < k; i++) e->cdf[i] = (float)(acc[i] / sum);
+    if (k) e->cdf[k - 1] = 1.0f;
+    free(acc);
+    e->count = k;
+    e->total_area = (float)sum;
+    const kdrt_material *m = &s->materials[mat];
+    for (int i = 0; i < 3; i++) e->emission[i] = m->emission[i] * scale[i];
+    return true;
+}
+
+static void prepare_light(kdrt__light *pl, const kdrt_light *l)
+{
+    pl->light = *l;
+    kdrt__v3_copy(pl->dir_unit, l->direction);
+    if (!(kdrt__v3_normalize(pl->dir_unit) > 0.0f)) kdrt__v3_set(pl->dir_unit, 0.0f, -1.0f, 0.0f);
+    pl->cos_cone = cosf(l->cone_angle);
+}
+
+kdrt_status kdrt__render_ctx_init(kdrt__render_ctx *ctx)
+{
+    const kdrt_scene *s = ctx->scene;
+    kdrt_material_init(&ctx->default_material);
+    ctx->lights = NULL;
+    ctx->emitters = NULL;
+    ctx->light_count = ctx->emitter_count = 0;
+    uint32_t n = ctx->opt.area_light_samples;
+    uint32_t g = (uint32_t)lrint(sqrt((double)n));
+    ctx->area_grid = g < 1 ? 1 : g;
+
+    size_t nl = s->light_count, ne = 0;
+    for (size_t i = 0; i < nl; i++)
+        if (s->lights[i].type == KDRT_LIGHT_TRIANGLES) ne++;
+    bool auto_emitters = false;
+    if (nl == 0) {
+        for (size_t m = 0; m < s->material_count; m++)
+            if (emissive(&s->materials[m])) ne++;
+        auto_emitters = ne > 0;
+    }
+    ctx->lights = kdrt__calloc_array(nl ? nl : 1, sizeof *ctx->lights);
+    ctx->emitters = kdrt__calloc_array(ne ? ne : 1, sizeof *ctx->emitters);
+    if (!ctx->lights || !ctx->emitters) goto oom;
+
+    for (size_t i = 0; i < nl; i++) {
+        const kdrt_light *l = &s->lights[i];
+        if (l->type == KDRT_LIGHT_TRIANGLES) {
+            float scale[3];
+            for (int c = 0; c < 3; c++) scale[c] = l->color[c] * l->intensity;
+            if (!emitter_build(ctx, l->material, scale, &ctx->emitters[ctx->emitter_count++])) goto oom;
+        } else {
+            prepare_light(&ctx->lights[ctx->light_count++], l);
+        }
+    }
+    if (auto_emitters) {
+        const float one[3] = {1.0f, 1.0f, 1.0f};
+        for (size_t m = 0; m < s->material_count; m++)
+            if (emissive(&s->materials[m]) &&
+                !emitter_build(ctx, (uint32_t)m, one, &ctx->emitters[ctx->emitter_count++]))
+                goto oom;
+    }
+    bool any = ctx->light_count > 0;
+    for (uint32_t i = 0; i < ctx->emitter_count; i++) any = any || ctx->emitters[i].count > 0;
+    if (!any && nl == 0) {
+        /* Headlight: at the eye, raised by a quarter of the viewing distance (kdrt.h). */
+        kdrt_light l;
+        kdrt_light_init(&l);
+        const kdrt_camera *cam = &ctx->camera;
+        float d[3];
+        kdrt__v3_sub(d, cam->look_at, cam->eye);
+        kdrt__v3_madd(l.position, cam->eye, 0.25f * kdrt__v3_len(d), cam->up_ortho);
+        prepare_light(&ctx->lights[0], &l);
+        ctx->light_count = 1;
+    }
+    return KDRT_OK;
+oom:
+    kdrt__render_ctx_free(ctx);
+    return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory preparing the lights");
+}
+
+void kdrt__render_ctx_free(kdrt__render_ctx *ctx)
+{
+    if (ctx->emitters) {
+        for (uint32_t i = 0; i < ctx->emitter_count; i++) {
+            free(ctx->emitters[i].tris);
+            free(ctx->emitters[i].cdf);
+        }
+    }
+    free(ctx->emitters);
+    free(ctx->lights);
+    ctx->emitters = NULL;
+    ctx->lights = NULL;
+    ctx->emitter_count = ctx->light_count = 0;
+}
+
+/* What shading needs to know about a hit. */
+typedef struct surface {
+    float p[3];       /* hit point from the barycentrics (error bounded by the vertices, not t) */
+    float ng[3];      /* unit geometric normal, on the side the ray came from */
+    float n[3];       /* unit shading normal, same side */
+    float v[3];       /* unit vector towards the ray origin */
+    float eps;        /* offset for secondary ray origins */
+    bool entering;    /* the ray hit the front (counter-clockwise) side */
+    const kdrt_material *m;
+} surface;
+
+static void surface_at(const kdrt__render_ctx *ctx, const float d[3], const kdrt_hit *hit, surface *sf)
+{
+    const kdrt_scene *s = ctx->scene;
+    uint32_t t = hit->prim;
+    const float *p0 = vertex(s, t, 0), *p1 = vertex(s, t, 1), *p2 = vertex(s, t, 2);
+    float w = 1.0f - hit->u - hit->v, mag = 0.0f;
+    for (int i = 0; i < 3; i++) {
+        sf->p[i] = w * p0[i] + hit->u * p1[i] + hit->v * p2[i];
+        mag = fmaxf(mag, fmaxf(fabsf(p0[i]), fmaxf(fabsf(p1[i]), fabsf(p2[i]))));
+    }
+    /* The interpolated point lies within a few ulps of the largest vertex coordinate of the true
+     * plane; 2^-18 of that magnitude (32 ulps) clears it at any scale. */
+    sf->eps = fmaxf(mag * 0x1p-18f, 0x1p-100f);
+
+    float e1[3], e2[3], ng[3];
+    kdrt__v3_sub(e1, p1, p0);
+    kdrt__v3_sub(e2, p2, p0);
+    kdrt__v3_cross(ng, e1, e2);
+    kdrt__v3_normalize(ng);
+    sf->entering = kdrt__v3_dot(d, ng) < 0.0f;
+    float side = sf->entering ? 1.0f : -1.0f;
+    kdrt__v3_scale(sf->ng, ng, side);
+    kdrt__v3_scale(sf->v, d, -1.0f);
+
+    kdrt__v3_copy(sf->n, sf->ng);
+    if (s->tri_normal && s->normals) {
+        const uint32_t *ni = s->tri_normal + 3 * (size_t)t;
+        if (ni[0] < s->normal_count && ni[1] < s->normal_count && ni[2] < s->normal_count) {
+            const float *n0 = s->normals + 3 * (size_t)ni[0], *n1 = s->normals + 3 * (size_t)ni[1],
+                        *n2 = s->normals + 3 * (size_t)ni[2];
+            float n[3];
+            for (int i = 0; i < 3; i++) n[i] = w * n0[i] + hit->u * n1[i] + hit->v * n2[i];
+            /* Orient the file's normal like the winding, then towards the ray; where it still
+             * faces away from the viewer (silhouettes of coarse meshes) keep the geometric one. */
+            if (kdrt__v3_normalize(n) > 0.0f && kdrt__v3_finite(n)) {
+                if (kdrt__v3_dot(n, ng) < 0.0f) kdrt__v3_scale(n, n, -1.0f);
+                kdrt__v3_scale(n, n, side);
+                if (kdrt__v3_dot(n, sf->v) > 0.0f) kdrt__v3_copy(sf->n, n);
+            }
+        }
+    }
+    sf->m = tri_material(ctx, t);
+}
+
+static float clamp01(float x) { return x > 0.0f ? (x < 1.0f ? x : 1.0f) : 0.0f; }
+static float max3(const float c[3]) { return fmaxf(c[0], fmaxf(c[1], c[2])); }
+
+/* Is `target` visible from the surface point (origin offset towards the lit side)? */
+static bool visible(const kdrt__render_ctx *ctx, const surface *sf, const float target[3],
+                    kdrt__counters *counters)
+{
+    if (!ctx->opt.shadows) return true;
+    kdrt_ray r;
+    kdrt__v3_madd(r.org, sf->p, sf->eps, sf->ng);
+    kdrt__v3_sub(r.dir, target, r.org);
+    r.tnear = 0.0f;
+    r.tfar = KDRT__SHADOW_TFAR;
+    counters->shadow++;
+    return !ctx->accel.occluded(ctx->accel.ctx, &r);
+}
+
+/* Phong diffuse + specular for light arriving along unit L with irradiance-like factor e. */
+static void phong(const surface *sf, float opacity, const float l[3], const float e[3], float rgb[3])
+{
+    float ndl = kdrt__v3_dot(sf->n, l);
+    if (ndl <= 0.0f) return;
+    float r[3];
+    kdrt__v3_scale(r, sf->n, 2.0f * ndl);
+    kdrt__v3_sub(r, r, l);
+    float rv = kdrt__v3_dot(r, sf->v);
+    const kdrt_material *m = sf->m;
+    float spec = 0.0f;
+    if (rv > 0.0f && max3(m->specular) > 0.0f) spec = powf(rv, fmaxf(m->shininess, 0.0f));
+    for (int i = 0; i < 3; i++)
+        rgb[i] += e[i] * (opacity * m->diffuse[i] * ndl + m->specular[i] * spec);
+}
+
+/* Light from a point source at lp with intensity colour*scale and the light's fall-off. */
+static void point_sample(const kdrt__render_ctx *ctx, const surface *sf, float opacity,
+                         const kdrt__light *pl, const float lp[3], float scale, float rgb[3],
+                         kdrt__counters *counters)
+{
+    const kdrt_light *l = &pl->light;
+    float dl[3];
+    kdrt__v3_sub(dl, lp, sf->p);
+    float d = kdrt__v3_normalize(dl);
+    if (!(d > 0.0f) || kdrt__v3_dot(dl, sf->ng) <= 0.0f || kdrt__v3_dot(dl, sf->n) <= 0.0f) return;
+    float f = scale / (l->attenuation[0] + l->attenuation[1] * d + l->attenuation[2] * d * d);
+    if (l->type == KDRT_LIGHT_SPOT) {
+        float c = -kdrt__v3_dot(dl, pl->dir_unit);
+        if (c < pl->cos_cone || c <= 0.0f) return;
+        f *= powf(c, l->spot_exponent);
+    }
+    if (!(f > 0.0f)) return;
+    if (!visible(ctx, sf, lp, counters)) return;
+    float e[3];
+    kdrt__v3_scale(e, l->color, f);
+    phong(sf, opacity, dl, e, rgb);
+}
+
+static void emitter_sample(const kdrt__render_ctx *ctx, const surface *sf, float opacity,
+                           const kdrt__emitter *em, float xi0, kdrt__rng *rng, float rgb[3],
+                           kdrt__counters *counters)
+{
+    /* Binary search of the area CDF: the first entry >= xi0. */
+    uint32_t lo = 0, hi = em->count - 1;
+    while (lo < hi) {
+        uint32_t mid = (lo + hi) / 2;
+        if (em->cdf[mid] < xi0) lo = mid + 1;
+        else hi = mid;
+    }
+    uint32_t tri = em->tris[lo];
+    const kdrt_scene *s = ctx->scene;
+    /* Uniform point on the triangle (Shirley's square-root warp). */
+    float r1 = sqrtf(kdrt__rng_float(rng)), r2 = kdrt__rng_float(rng);
+    float b0 = 1.0f - r1, b1 = r2 * r1, b2 = 1.0f - b0 - b1;
+    const float *p0 = vertex(s, tri, 0), *p1 = vertex(s, tri, 1), *p2 = vertex(s, tri, 2);
+    float lp[3], nl[3], dl[3];
+    for (int i = 0; i < 3; i++) lp[i] = b0 * p0[i] + b1 * p1[i] + b2 * p2[i];
+    tri_area_normal(s, tri, nl);
+    kdrt__v3_sub(dl, lp, sf->p);
+    float d2 = kdrt__v3_dot(dl, dl);
+    float d = kdrt__v3_normalize(dl);
+    if (!(d > 0.0f) || kdrt__v3_dot(dl, sf->ng) <= 0.0f || kdrt__v3_dot(dl, sf->n) <= 0.0f) return;
+    float cl = fabsf(kdrt__v3_dot(dl, nl));
+    float n = (float)(ctx->area_grid * ctx->area_grid);
+    float f = em->total_area * cl / (n * d2);
+    if (!(f > 0.0f)) return;
+    if (!visible(ctx, sf, lp, counters)) return;
+    float e[3];
+    kdrt__v3_scale(e, em->emission, f);
+    phong(sf, opacity, dl, e, rgb);
+}
+
+static void direct_light(const kdrt__render_ctx *ctx, const surface *sf, float opacity, kdrt__rng *rng,
+                         float rgb[3], kdrt__counters *counters)
+{
+    uint32_t g = ctx->area_grid;
+    for (uint32_t i = 0; i < ctx->light_count; i++) {
+        const kdrt__light *pl = &ctx->lights[i];
+        const kdrt_light *l = &pl->light;
+        if (l->type != KDRT_LIGHT_AREA) {
+            point_sample(ctx, sf, opacity, pl, l->position, l->intensity, rgb, counters);
+            continue;
+        }
+        /* Stratified jittered samples over the parallelogram: one per cell of a g x g grid. */
+        float scale = l->intensity / (float)(g * g);
+        for (uint32_t a = 0; a < g; a++)
+            for (uint32_t b = 0; b < g; b++) {
+                float su = ((float)a + kdrt__rng_float(rng)) / (float)g;
+                float sv = ((float)b + kdrt__rng_float(rng)) / (float)g;
+                float lp[3];
+                for (int k = 0; k < 3; k++) lp[k] = l->position[k] + su * l->edge_u[k] + sv * l->edge_v[k];
+                point_sample(ctx, sf, opacity, pl, lp, scale, rgb, counters);
+            }
+    }
+    for (uint32_t i = 0; i < ctx->emitter_count; i++) {
+        const kdrt__emitter *em = &ctx->emitters[i];
+        if (!em->count) continue;
+        uint32_t n = g * g;
+        for (uint32_t k = 0; k < n; k++) {
+            float xi0 = ((float)k + kdrt__rng_float(rng)) / (float)n;   /* stratified over area */
+            emitter_sample(ctx, sf, opacity, em, xi0, rng, rgb, counters);
+        }
+    }
+}
+
+static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
+                  kdrt__rng *rng, float rgb[3], kdrt__counters *counters);
+
+static void trace_secondary(const kdrt__render_ctx *ctx, const surface *sf, const float dir[3], float side,
+                            uint32_t depth, float weight, kdrt__rng *rng, float rgb[3],
+                            kdrt__counters *counters)
+{
+    kdrt_ray r;
+    kdrt__v3_madd(r.org, sf->p, side * sf->eps, sf->ng);
+    kdrt__v3_copy(r.dir, dir);
+    r.tnear = 0.0f;
+    r.tfar = INFINITY;
+    trace(ctx, &r, depth, weight, rng, rgb, counters);
+}
+
+static void mirror(const float d[3], const float n[3], float r[3])
+{
+    kdrt__v3_madd(r, d, -2.0f * kdrt__v3_dot(d, n), n);   /* R = D - 2(D.N)N */
+    kdrt__v3_normalize(r);
+}
+
+/* Snell's law: refract unit d through unit n (facing the ray) with eta = n1/n2. Returns false
+ * on total internal reflection (sin^2 of the transmitted angle > 1). */
+static bool refract(const float d[3], const float n[3], float eta, float t[3])
+{
+    float cosi = -kdrt__v3_dot(d, n);
+    float sin2t = eta * eta * (1.0f - cosi * cosi);
+    if (sin2t > 1.0f) return false;
+    float cost = sqrtf(1.0f - sin2t);
+    for (int i = 0; i < 3; i++) t[i] = eta * d[i] + (eta * cosi - cost) * n[i];
+    kdrt__v3_normalize(t);
+    return true;
+}
+
+static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
+                  kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
+{
+    kdrt_hit hit;
+    if (!ctx->accel.intersect(ctx->accel.ctx, ray, &hit)) {
+        kdrt__v3_copy(rgb, ctx->opt.background);
+        return;
+    }
+    float d[3];
+    kdrt__v3_copy(d, ray->dir);
+    kdrt__v3_normalize(d);
+    surface sf;
+    surface_at(ctx, d, &hit, &sf);
+    const kdrt_material *m = sf.m;
+    if (m->illum == 0) {
+        kdrt__v3_copy(rgb, m->diffuse);
+        return;
+    }
+    float transparency = clamp01(m->transparency), reflectivity = clamp01(m->reflectivity);
+    float opacity = 1.0f - transparency;
+    bool ka_zero = m->ambient[0] == 0.0f && m->ambient[1] == 0.0f && m->ambient[2] == 0.0f;
+    const float *ka = ka_zero ? m->diffuse : m->ambient;
+    for (int i = 0; i < 3; i++) rgb[i] = m->emission[i] + opacity * ka[i] * ctx->opt.ambient[i];
+    direct_light(ctx, &sf, opacity, rng, rgb, counters);
+
+    if (depth >= ctx->opt.max_depth) return;
+    float tmp[3];
+    float tir_weight = 0.0f;   /* transmitted share turned into reflection by TIR */
+    if (transparency > 0.0f) {
+        float wt = weight * transparency * max3(m->transmission_filter);
+        if (wt >= ctx->opt.min_contribution) {
+            float ior = m->ior > 0.0f ? m->ior : 1.0f;
+            float eta = sf.entering ? 1.0f / ior : ior, t[3];
+            bool ok = refract(d, sf.n, eta, t);
+            /* A shading normal can bend the ray to the wrong side; then use the geometric one. */
+            if (ok && kdrt__v3_dot(t, sf.ng) >= 0.0f) ok = refract(d, sf.ng, eta, t);
+            if (ok) {
+                counters->refraction++;
+                trace_secondary(ctx, &sf, t, -1.0f, depth + 1, wt, rng, tmp, counters);
+                for (int i = 0; i < 3; i++) rgb[i] += transparency * m->transmission_filter[i] * tmp[i];
+            } else {
+                tir_weight = transparency;
+            }
+        }
+    }
+    float spec_max = max3(m->specular);
+    float tint[3];
+    for (int i = 0; i < 3; i++) tint[i] = spec_max > 0.0f ? fmaxf(m->specular[i], 0.0f) / spec_max : 1.0f;
+    float kr = reflectivity;
+    if (kr > 0.0f || tir_weight > 0.0f) {
+        float wr = weight * fmaxf(kr * max3(tint), tir_weight);
+        if (wr >= ctx->opt.min_contribution) {
+            float r[3];
+            mirror(d, sf.n, r);
+            if (kdrt__v3_dot(r, sf.ng) <= 0.0f) mirror(d, sf.ng, r);
+            counters->reflection++;
+            trace_secondary(ctx, &sf, r, 1.0f, depth + 1, wr, rng, tmp, counters);
+            for (int i = 0; i < 3; i++) rgb[i] += (kr * tint[i] + tir_weight) * tmp[i];
+        }
+    }
+}
+
+void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb[3],
+                        kdrt__counters *counters)
+{
+    kdrt_ray ray;
+    kdrt__camera_ray(&ctx->camera, x, y, &ray);
+    /* The sampling state is a hash of the seed and the image position, so a sample's value does
+     * not depend on which thread or tile traces it. */
+    uint32_t bx, by;
+    memcpy(&bx, &x, 4);
+    memcpy(&by, &y, 4);
+    kdrt__rng rng = {kdrt__mix64(ctx->opt.seed ^ kdrt__mix64(((uint64_t)bx << 32) | by))};
+    trace(ctx, &ray, 0, 1.0f, &rng, rgb, counters);
+}
