@@ -38,7 +38,7 @@ __all__ = [
     "InvalidStateError", "LimitError", "InternalError",
     "Material", "Light", "Scene", "Tree", "Camera", "Hits", "Hit", "SceneInfo", "TreeStats",
     "RenderOptions", "RenderStats", "render", "render_tile", "write_image", "read_pfm",
-    "version", "version_string", "library_path", "INVALID_ID",
+    "verify_file", "file_info", "version", "version_string", "library_path", "INVALID_ID",
 ]
 
 _C = _lib.load()
@@ -406,6 +406,12 @@ class Scene:
         except Exception:
             pass
 
+    def share(self):
+        """Another Scene object owning its own reference to the same C scene (kdrt_scene_retain):
+        closing one leaves the other usable."""
+        _C.kdrt_scene_retain(self._h)
+        return Scene(self._handle)
+
     def __repr__(self):
         if self.closed:
             return "<kdrt.Scene closed>"
@@ -504,6 +510,14 @@ class Scene:
     @property
     def lights(self):
         return [self.light(i) for i in range(self.info.light_count)]
+
+    @property
+    def hash(self):
+        """kdrt_scene_hash(): a 64-bit hash of the geometry and materials (not the lights),
+        equal to Tree.scene_hash of a tree built from (or saved with) this scene."""
+        h = ctypes.c_uint64()
+        _check(_C.kdrt_scene_hash(self._h, ctypes.byref(h)))
+        return h.value
 
     @property
     def info(self):
@@ -662,6 +676,25 @@ class Tree:
         _check(status)
         return cls(h)
 
+    @classmethod
+    def load(cls, path):
+        """Load a .kdtree file (memory-mapped, fully verified first) with its scene. Raises
+        KdrtIOError, FormatError, VersionError, ChecksumError, UnsupportedError."""
+        h = _lib.tree_p()
+        _check(_C.kdrt_tree_load(os.fsencode(path), ctypes.byref(h)))
+        return cls(h)
+
+    def save(self, path):
+        """Write the tree and its scene to path as a .kdtree file (atomically, by rename)."""
+        _check(_C.kdrt_tree_save(self._h, os.fsencode(path)))
+
+    @property
+    def scene_hash(self):
+        """kdrt_tree_scene_hash(): Scene.hash of the tree's scene."""
+        h = ctypes.c_uint64()
+        _check(_C.kdrt_tree_scene_hash(self._h, ctypes.byref(h)))
+        return h.value
+
     @property
     def _h(self):
         if not self._handle:
@@ -690,6 +723,12 @@ class Tree:
             self.close()
         except Exception:
             pass
+
+    def share(self):
+        """Another Tree object owning its own reference to the same C tree (kdrt_tree_retain),
+        e.g. for a worker that closes it independently."""
+        _C.kdrt_tree_retain(self._h)
+        return Tree(self._handle)
 
     def __repr__(self):
         if self.closed:
@@ -754,6 +793,29 @@ class Tree:
         return bool(occ.value)
 
 
+def verify_file(path):
+    """Run every check of Tree.load() on a .kdtree file without keeping it; raises the same
+    errors (FormatError, ChecksumError, ...) or returns None when the file is sound."""
+    _check(_C.kdrt_tree_verify_file(os.fsencode(path)))
+
+
+def file_info(path, json=False):
+    """Verify a .kdtree file and describe it: text for people, or (json=True) a dict parsed
+    from the library's JSON description."""
+    flags = _lib.FILE_INFO_JSON if json else 0
+    p = os.fsencode(path)
+    needed = ctypes.c_size_t()
+    _check(_C.kdrt_tree_file_info(p, flags, None, 0, ctypes.byref(needed)))
+    buf = ctypes.create_string_buffer(needed.value)
+    _check(_C.kdrt_tree_file_info(p, flags, ctypes.addressof(buf), needed.value,
+                                  ctypes.byref(needed)))
+    text = buf.value.decode("utf-8", "replace")
+    if json:
+        import json as _json
+        return _json.loads(text)
+    return text
+
+
 # ------------------------------------------------------------------------------------------
 # Camera
 # ------------------------------------------------------------------------------------------
@@ -810,6 +872,14 @@ class Camera:
             self.close()
         except Exception:
             pass
+
+    def share(self):
+        """Another Camera object owning a reference to the same C camera (kdrt_camera_retain):
+        changes through one are seen by the other."""
+        _C.kdrt_camera_retain(self._h)
+        cam = Camera.__new__(Camera)
+        cam._handle = self._handle
+        return cam
 
     def __repr__(self):
         if self.closed:

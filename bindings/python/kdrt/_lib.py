@@ -57,6 +57,8 @@ SCHEDULE_STATIC = 0
 SCHEDULE_DYNAMIC = 1
 SCHEDULE_GUIDED = 2
 
+FILE_INFO_JSON = 0x1
+
 IMAGE_AUTO = 0
 IMAGE_PNG = 1
 IMAGE_PPM = 2
@@ -270,8 +272,8 @@ class kdrt_render_stats(_Struct):
 # Sizes in bytes on LP64, as the C ABI lays the structs out; tests/python/test_abi.py asserts
 # ctypes agrees (and tests/unit/test_status.c pins the ones the C side checks).
 STRUCT_SIZES = {
-    "kdrt_material": 19 * 4,
-    "kdrt_light": 28 * 4,
+    "kdrt_material": 20 * 4,
+    "kdrt_light": 23 * 4,
     "kdrt_load_options": 24,
     "kdrt_scene_info": 80,
     "kdrt_build_options": 40,
@@ -336,6 +338,14 @@ FUNCTIONS = [
      kdrt_status),
     ("kdrt_tree_occluded_batch", [tree_p, POINTER(kdrt_ray_batch), c_void_p, c_int32],
      kdrt_status),
+    # .kdtree files
+    ("kdrt_tree_save", [tree_p, c_char_p], kdrt_status),
+    ("kdrt_tree_load", [c_char_p, POINTER(tree_p)], kdrt_status),
+    ("kdrt_tree_verify_file", [c_char_p], kdrt_status),
+    ("kdrt_tree_file_info", [c_char_p, c_uint32, c_void_p, c_size_t, POINTER(c_size_t)],
+     kdrt_status),
+    ("kdrt_scene_hash", [scene_p, POINTER(c_uint64)], kdrt_status),
+    ("kdrt_tree_scene_hash", [tree_p, POINTER(c_uint64)], kdrt_status),
     # camera
     ("kdrt_camera_create", [f32p, f32p, f32p, c_float, c_uint32, c_uint32, POINTER(camera_p)],
      kdrt_status),
