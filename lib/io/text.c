@@ -232,20 +232,22 @@ static bool spells_non_finite(const char *p, const char *end)
     return false;
 }
 
-/* Exact powers of ten representable in a double: 10^22 < 2^53 * 2^22 is the largest whose
- * product with a 53-bit mantissa is still correctly rounded by one multiplication (Clinger
- * 1990, "How to read floating point numbers accurately", the fast path). */
-static const double pow10_exact[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                                       1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
-                                       1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+/* Exact powers of ten: 10^10 = 2^10 * 5^10 with 5^10 < 2^24 is the largest exact in a float,
+ * 10^22 (5^22 < 2^53) the largest in a double. A mantissa that fits the format's significand
+ * times or divided by an exact power is then one correctly rounded operation (Clinger 1990,
+ * "How to read floating point numbers accurately", the fast path). */
+static const float pow10_float[11] = {1e0f, 1e1f, 1e2f, 1e3f, 1e4f, 1e5f, 1e6f, 1e7f, 1e8f, 1e9f, 1e10f};
+static const double pow10_double[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                        1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                                        1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
 #define KDRT__EXP_CLAMP 100000
 #define KDRT__SLOW_DIGITS 780 /* > 767, the most significant digits a double can need */
 
-/* The rare slow path: rewrite the number as "<digits>e<exp>" (no decimal point, so strtod's
- * locale does not matter) and let strtod round it. Beyond KDRT__SLOW_DIGITS digits the tail
+/* The rare slow path: rewrite the number as "<digits>e<exp>" (no decimal point, so strtof's
+ * locale does not matter) and let strtof round it to float. Beyond KDRT__SLOW_DIGITS digits the tail
  * only matters as "non-zero or not", kept as a sticky final 1. */
-static double slow_decimal(const char *s, const char *stop, int explicit_exp)
+static float slow_decimal(const char *s, const char *stop, int explicit_exp)
 {
     char text[KDRT__SLOW_DIGITS + 24];
     size_t n = 0;
@@ -266,7 +268,7 @@ static double slow_decimal(const char *s, const char *stop, int explicit_exp)
             if (*p != '0') sticky = true;
         }
     }
-    if (n == 0) return 0.0;
+    if (n == 0) return 0.0f;
     if (sticky) {
         text[n++] = '1';
         exp10--;
@@ -274,7 +276,7 @@ static double slow_decimal(const char *s, const char *stop, int explicit_exp)
     if (exp10 > 2 * KDRT__EXP_CLAMP) exp10 = 2 * KDRT__EXP_CLAMP;
     if (exp10 < -2 * KDRT__EXP_CLAMP) exp10 = -2 * KDRT__EXP_CLAMP;
     snprintf(text + n, sizeof text - n, "e%ld", exp10);
-    return strtod(text, NULL);
+    return strtof(text, NULL);
 }
 
 bool kdrt__parse_float(const char **pp, const char *end, float *value, bool *non_finite)
@@ -330,19 +332,29 @@ bool kdrt__parse_float(const char **pp, const char *end, float *value, bool *non
         if (eneg) explicit_exp = -explicit_exp;
     }
     if (!at_terminator(p, end)) return false;
-    double v;
+    float f;
     int e = exp10 + explicit_exp;
     if (mant == 0) {
-        v = 0.0;
+        f = 0.0f;
+    } else if (!truncated && mant < ((uint64_t)1 << 24) && e >= -10 && e <= 10) {
+        f = (float)mant;
+        f = e < 0 ? f / pow10_float[-e] : f * pow10_float[e];
     } else if (!truncated && mant < ((uint64_t)1 << 53) && e >= -22 && e <= 22) {
-        v = (double)mant;
-        v = e < 0 ? v / pow10_exact[-e] : v * pow10_exact[e];
+        /* Correctly rounded double, then float. Rounding twice errs only when the double lands
+         * exactly on a midpoint between two floats (the 29 bits float drops are 1000...0), or
+         * in the float subnormal range where more bits drop: those go the slow way. */
+        double d = (double)mant;
+        d = e < 0 ? d / pow10_double[-e] : d * pow10_double[e];
+        uint64_t bits;
+        memcpy(&bits, &d, sizeof bits);
+        if ((bits & 0x1fffffffu) == 0x10000000u || d < 1.1754943508222875e-38)
+            f = slow_decimal(mant_start, mant_stop, explicit_exp);
+        else
+            f = (float)d;
     } else {
-        v = slow_decimal(mant_start, mant_stop, explicit_exp);
+        f = slow_decimal(mant_start, mant_stop, explicit_exp);
     }
-    /* Rounding through double first can differ from direct rounding to float in the last bit
-     * for rare inputs; coordinates do not need more. */
-    float f = (float)(neg ? -v : v);
+    if (neg) f = -f;
     if (!isfinite(f)) {
         *non_finite = true;
         return false;
