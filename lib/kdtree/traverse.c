@@ -5,10 +5,10 @@
  *
  * Correctness rules, which together make the tree as watertight as the triangle test:
  *  - Leaves test their triangles against [ray.tnear, best_t], not against the leaf's interval,
- *    and the walk stops only once best_t <= the leaf's tmax. A hit found outside the current
- *    cell is therefore never rejected; it is kept until a cell beyond it proves nothing nearer
- *    can follow. Perfect-split clipping (a triangle referenced only by the cells it overlaps)
- *    cannot lose a hit this way.
+ *    and a subtree is skipped only when the ray enters its cell after best_t. A hit found
+ *    outside the current cell is therefore never rejected, and the cell holding the closest
+ *    hit point is always visited: perfect-split clipping (a triangle referenced only by the
+ *    cells it overlaps) cannot lose a hit this way.
  *  - The near child is chosen by the sign of the direction, not by comparing t values, so a
  *    direction component of +-0 (inverse +-inf) still yields the right child; when the origin
  *    lies exactly in the split plane and the direction is parallel to it, (split - org) * inf
@@ -155,16 +155,22 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
                 best_prim = prim;
             }
         }
-        /* nothing in a later cell can be nearer than a hit at or before this cell's end */
-        if (!any && best_prim != KDRT_INVALID_ID && best_t <= tmax) break;
-        if (sp == 0) break;
-        sp--;
+        /* Next subtree whose cell the ray enters no later than best_t. The closest hit point
+         * lies in some cell whose interval contains its t <= best_t, so a subtree entered after
+         * best_t cannot hold it. This is the usual early exit (entries are front to back, so
+         * after a hit inside this cell every entry is skipped), but it stays correct for the
+         * sibling of a split plane the ray lies in, which shares the near child's interval:
+         * stopping as soon as best_t <= tmax would wrongly skip it. */
+        for (;;) {
+            if (sp == 0) goto done;
+            sp--;
+            if (!(best_t < stack[sp].tmin)) break;
+        }
         idx = stack[sp].node;
         tmin = stack[sp].tmin;
         tmax = stack[sp].tmax;
-        /* entries are ordered front to back: all remaining cells start beyond the hit */
-        if (!any && best_prim != KDRT_INVALID_ID && best_t < tmin) break;
     }
+done:
 
     if (KDRT__UNLIKELY(overflow)) {
         kdrt_hit bf;
