@@ -246,9 +246,15 @@ typedef struct scratch {
 } scratch;
 
 typedef struct ctx {
-    const float *pos;
+    const float *pos;            /* the scene's arrays */
     const uint32_t *tri_vertex;
     uint32_t scene_tris;
+    /* The build numbers the usable triangles 0..n-1 in Morton order of their centroids, so that
+     * the triangles of a node have nearby numbers (the classification array and the vertex
+     * copies are then read with locality), and maps back to scene indices in the leaves. */
+    uint32_t n_tris;
+    const float *verts;          /* 9 floats per triangle, in build order */
+    const uint32_t *scene_index; /* build order -> scene triangle index */
     double c_t, c_i, keep_empty; /* keep_empty = 1 - empty_bonus */
     uint32_t max_depth, min_leaf;
     int threads;
@@ -316,6 +322,8 @@ static inline void tri_verts(const ctx *c, uint32_t t, const float *v[3])
     for (int i = 0; i < 3; i++) v[i] = &c->pos[3 * (size_t)vi[i]];
 }
 
+static inline const float *build_verts(const ctx *c, uint32_t t) { return &c->verts[9 * (size_t)t]; }
+
 /* Conservative float bounds of the part of triangle t inside vox (Sutherland-Hodgman against
  * the six faces, in double), clamped to vox. Returns false when nothing is left. Comparisons are
  * inclusive, so a triangle that only touches the box keeps a degenerate, non-empty part. */
@@ -323,15 +331,18 @@ static bool clip_bounds(const ctx *c, uint32_t t, const box *vox, box *out)
 {
     double poly[2][16][3];
     int n = 3, cur = 0;
-    const float *v[3];
-    tri_verts(c, t, v);
+    const float *v = build_verts(c, t);
     for (int i = 0; i < 3; i++)
-        for (int k = 0; k < 3; k++) poly[0][i][k] = v[i][k];
+        for (int k = 0; k < 3; k++) poly[0][i][k] = v[3 * i + k];
     for (int a = 0; a < 3 && n > 0; a++) {
         for (int s = 0; s < 2 && n > 0; s++) {
             const double plane = s == 0 ? vox->lo[a] : vox->hi[a];
             const double sign = s == 0 ? 1.0 : -1.0; /* inside: sign * (x - plane) >= 0 */
             double(*in)[3] = poly[cur], (*out_p)[3] = poly[cur ^ 1];
+            int n_in = 0;
+            for (int i = 0; i < n; i++) n_in += sign * (in[i][a] - plane) >= 0.0;
+            if (n_in == n) continue; /* the usual case: nothing to cut on this face */
+            if (n_in == 0) return false;
             int m = 0;
             for (int i = 0; i < n; i++) {
                 const double *p = in[i], *q = in[(i + 1) % n];
@@ -463,15 +474,19 @@ static event *alloc_events(scratch *s, bool use_arena, size_t count, void **owne
     return p;
 }
 
-/* Merge a sorted run placed at dst[extra .. extra+na) with the sorted b[0..extra) into
- * dst[0 .. na+extra). Writing from the front never overtakes the unread part of the run. */
+/* Merge the sorted b[0..nb) into the sorted run dst[0..na), giving dst[0..na+nb). Writing from
+ * the back never overtakes the unread part of the run. */
 static void merge_into(event *dst, uint32_t na, const event *b, uint32_t nb)
 {
-    const event *a = dst + nb, *a_end = dst + nb + na, *b_end = b + nb;
-    event *w = dst;
-    while (a < a_end && b < b_end) *w++ = (*b < *a) ? *b++ : *a++;
-    while (b < b_end) *w++ = *b++;
-    /* the rest of a is already in place */
+    uint32_t i = na, j = nb, w = na + nb;
+    while (j > 0 && i > 0) {
+        const event x = dst[i - 1], y = b[j - 1];
+        const bool take_run = x > y;
+        dst[--w] = take_run ? x : y;
+        i -= take_run;
+        j -= !take_run;
+    }
+    while (j > 0) dst[--w] = b[--j];
 }
 
 static kdrt_status split_node(ctx *c, scratch *s, const lists *in, const box *b, const split *sp,
@@ -485,59 +500,26 @@ static kdrt_status split_node(ctx *c, scratch *s, const lists *in, const box *b,
     box_l->hi[k] = p;
     box_r->lo[k] = p;
 
-    /* classify (W&H alg. 3, first loop) */
+    /* classify (W&H alg. 3, first loop). Each triangle is classified at most once, by the
+     * table side[type][position vs. split: below, at, above]; 0 = not decided by this event. */
     uint8_t *cls = s->cls;
     const event *ek = in->ev[k];
     const uint32_t nk = in->n[k];
+    const uint8_t side[3][3] = {
+        [EV_END] = {1, 1, 0},
+        [EV_PLANAR] = {1, sp->planar_left ? 1 : 2, 2},
+        [EV_START] = {0, 2, 2},
+    };
+    uint32_t n_left_only = 0, n_right_only = 0;
     for (uint32_t i = 0; i < nk; i++) {
         const event e = ek[i];
-        const uint32_t t = ev_tri(e), key = ev_key(e), type = ev_type(e);
-        if (type == EV_END) {
-            if (key <= pkey) cls[t] = 1;
-        } else if (type == EV_START) {
-            if (key >= pkey) cls[t] = 2;
-        } else {
-            cls[t] = (key < pkey || (key == pkey && sp->planar_left)) ? 1 : 2;
-        }
+        const uint32_t key = ev_key(e);
+        const uint8_t v = side[ev_type(e)][(key >= pkey) + (key > pkey)];
+        cls[ev_tri(e)] |= v;
+        n_left_only += v == 1;
+        n_right_only += v == 2;
     }
-    /* straddlers: never classified, met once at their start event */
-    uint32_t n_strad = 0, n_left_only = 0, n_right_only = 0;
-    for (uint32_t i = 0; i < nk; i++) {
-        const event e = ek[i];
-        if (ev_type(e) == EV_END) continue;
-        const uint32_t t = ev_tri(e);
-        if (cls[t] == 0) {
-            if (n_strad == s->strad_cap &&
-                !kdrt__grow((void **)&s->strad, &s->strad_cap, (size_t)n_strad + 1, sizeof *s->strad))
-                goto oom;
-            s->strad[n_strad++] = t;
-            cls[t] = 3;
-        } else if (cls[t] == 1) {
-            n_left_only++;
-        } else {
-            n_right_only++;
-        }
-    }
-
-    /* perfect splits: clip each straddler to both child voxels, new events per side */
-    uint32_t side_n[2][3] = {{0, 0, 0}, {0, 0, 0}};
-    uint32_t side_tris[2] = {0, 0};
-    for (int sd = 0; sd < 2; sd++)
-        for (int a = 0; a < 3; a++)
-            if (!grow_events(&s->side[sd][a], &s->side_cap[sd][a], 2 * (size_t)n_strad + 1)) goto oom;
-    for (uint32_t i = 0; i < n_strad; i++) {
-        const uint32_t t = s->strad[i];
-        for (int sd = 0; sd < 2; sd++) {
-            box cb;
-            if (!clip_bounds(c, t, sd == 0 ? box_l : box_r, &cb)) continue;
-            push_events(s->side[sd], side_n[sd], &cb, t);
-            side_tris[sd]++;
-        }
-    }
-
-    out_l->tris = n_left_only + side_tris[0];
-    out_r->tris = n_right_only + side_tris[1];
-    out_l->owned = out_r->owned = NULL;
+    const uint32_t n_strad = in->tris - n_left_only - n_right_only;
 
     if (n_strad == 0 && (n_left_only == 0 || n_right_only == 0)) {
         /* an empty-space cut: the full side inherits the parent's lists unchanged */
@@ -548,54 +530,92 @@ static kdrt_status split_node(ctx *c, scratch *s, const lists *in, const box *b,
             empty->ev[a] = NULL;
             empty->n[a] = 0;
         }
+        full->tris = in->tris;
+        empty->tris = 0;
         full->owned = in->owned; /* ownership moves; the caller must not free in->owned */
         for (uint32_t i = 0; i < nk; i++) cls[ev_tri(ek[i])] = 0;
         return KDRT_OK;
     }
 
-    /* count the surviving events per axis and side */
-    uint32_t cnt[2][3] = {{0, 0, 0}, {0, 0, 0}};
-    for (int a = 0; a < 3; a++) {
-        const event *e = in->ev[a];
-        uint32_t cl = 0, cr = 0;
-        for (uint32_t i = 0, n = in->n[a]; i < n; i++) {
-            const uint8_t x = cls[ev_tri(e[i])];
-            cl += x == 1;
-            cr += x == 2;
-        }
-        cnt[0][a] = cl;
-        cnt[1][a] = cr;
-    }
+    if (!kdrt__grow((void **)&s->strad, &s->strad_cap, (size_t)n_strad + 1, sizeof *s->strad)) goto oom;
+    for (int sd = 0; sd < 2; sd++)
+        for (int a = 0; a < 3; a++)
+            if (!grow_events(&s->side[sd][a], &s->side_cap[sd][a], 2 * (size_t)n_strad + 1)) goto oom;
+
+    /* room per axis: the spliced events (at most 2 per one-sided triangle, at most the parent's)
+     * plus 2 per straddler */
     lists *out[2] = {out_l, out_r};
+    const uint32_t only[2] = {n_left_only, n_right_only};
     for (int sd = 0; sd < 2; sd++) {
-        size_t total = 0;
-        for (int a = 0; a < 3; a++) total += (size_t)cnt[sd][a] + side_n[sd][a];
+        size_t total = 0, cap[3];
+        for (int a = 0; a < 3; a++) {
+            const size_t spliced = 2 * (size_t)only[sd] < in->n[a] ? 2 * (size_t)only[sd] : in->n[a];
+            cap[a] = spliced + 2 * (size_t)n_strad + 1; /* + 1: the branch-free splice below */
+            total += cap[a];
+        }
         event *blk = alloc_events(s, use_arena, total, &out[sd]->owned);
         if (!blk) goto oom;
         for (int a = 0; a < 3; a++) {
             out[sd]->ev[a] = blk;
-            out[sd]->n[a] = cnt[sd][a] + side_n[sd][a];
-            blk += out[sd]->n[a];
+            blk += cap[a];
         }
     }
-    /* splice: stable, so both halves stay sorted; the old runs go behind room for the new events */
-    for (int a = 0; a < 3; a++) {
-        event *wl = out_l->ev[a] + side_n[0][a], *wr = out_r->ev[a] + side_n[1][a];
+
+    /* splice (W&H alg. 3, second loop): stable, so both halves stay sorted. The split axis goes
+     * last: its pass also collects the straddlers (unclassified at their start event) and
+     * resets the classification at each triangle's last event on that axis. */
+    uint32_t n_found = 0;
+    for (int step = 1; step <= 3; step++) {
+        const uint32_t a = (k + step) % 3;
+        event *wl = out_l->ev[a], *wr = out_r->ev[a];
         const event *e = in->ev[a];
-        for (uint32_t i = 0, n = in->n[a]; i < n; i++) {
-            const event x = e[i];
-            const uint8_t cl = cls[ev_tri(x)];
-            if (cl == 1) *wl++ = x;
-            else if (cl == 2) *wr++ = x;
+        const uint32_t n = in->n[a];
+        if (a != k) {
+            /* both sides get every event; only the right one advances (no unpredictable branch) */
+            for (uint32_t i = 0; i < n; i++) {
+                const event x = e[i];
+                const uint8_t cl = cls[ev_tri(x)];
+                *wl = x;
+                *wr = x;
+                wl += cl == 1;
+                wr += cl == 2;
+            }
+        } else {
+            for (uint32_t i = 0; i < n; i++) {
+                const event x = e[i];
+                const uint32_t t = ev_tri(x);
+                const uint8_t cl = cls[t];
+                if (cl == 1) *wl++ = x;
+                else if (cl == 2) *wr++ = x;
+                else if (ev_type(x) == EV_START) s->strad[n_found++] = t;
+                if (ev_type(x) != EV_START) cls[t] = 0;
+            }
+        }
+        out_l->n[a] = (uint32_t)(wl - out_l->ev[a]);
+        out_r->n[a] = (uint32_t)(wr - out_r->ev[a]);
+    }
+
+    /* perfect splits: clip each straddler to both child voxels, new events per side */
+    uint32_t side_n[2][3] = {{0, 0, 0}, {0, 0, 0}};
+    uint32_t side_tris[2] = {0, 0};
+    for (uint32_t i = 0; i < n_found; i++) {
+        const uint32_t t = s->strad[i];
+        for (int sd = 0; sd < 2; sd++) {
+            box cb;
+            if (!clip_bounds(c, t, sd == 0 ? box_l : box_r, &cb)) continue;
+            push_events(s->side[sd], side_n[sd], &cb, t);
+            side_tris[sd]++;
         }
     }
+    out_l->tris = n_left_only + side_tris[0];
+    out_r->tris = n_right_only + side_tris[1];
     for (int sd = 0; sd < 2; sd++) {
         for (int a = 0; a < 3; a++) {
             sort_events(s->side[sd][a], side_n[sd][a]);
-            merge_into(out[sd]->ev[a], cnt[sd][a], s->side[sd][a], side_n[sd][a]);
+            merge_into(out[sd]->ev[a], out[sd]->n[a], s->side[sd][a], side_n[sd][a]);
+            out[sd]->n[a] += side_n[sd][a];
         }
     }
-    for (uint32_t i = 0; i < nk; i++) cls[ev_tri(ek[i])] = 0;
     return KDRT_OK;
 
 oom:
@@ -628,7 +648,7 @@ typedef struct segment {
     size_t ref_count, ref_cap;
 } segment;
 
-static kdrt_status make_leaf(segment *g, const lists *L, kdrt__node *out)
+static kdrt_status make_leaf(const ctx *c, segment *g, const lists *L, kdrt__node *out)
 {
     const size_t first = g->ref_count;
     if (!kdrt__grow((void **)&g->refs, &g->ref_cap, first + L->tris, sizeof *g->refs))
@@ -636,7 +656,7 @@ static kdrt_status make_leaf(segment *g, const lists *L, kdrt__node *out)
     uint32_t *w = g->refs + first;
     const event *e = L->ev[0];
     for (uint32_t i = 0, n = L->n[0]; i < n; i++)
-        if (ev_type(e[i]) != EV_END) *w++ = ev_tri(e[i]);
+        if (ev_type(e[i]) != EV_END) *w++ = c->scene_index[ev_tri(e[i])];
     g->ref_count = first + L->tris;
     if (first > KDRT__NODE_MAX_INDEX)
         return kdrt__fail(KDRT_ERR_LIMIT, "kd-tree build: more than 2^30 leaf references");
@@ -655,7 +675,7 @@ static kdrt_status build_serial(ctx *c, scratch *s, segment *g, const lists *L, 
     if (stopped(c)) return KDRT_ERR_CANCELLED;
     split sp;
     if (!want_split(c, L, depth) || !find_split(c, L, b, &sp)) {
-        kdrt_status st = make_leaf(g, L, out);
+        kdrt_status st = make_leaf(c, g, L, out);
         progress_add(c, pending, share);
         return st;
     }
@@ -818,7 +838,7 @@ static bool tri_usable(const ctx *c, uint32_t t, box *bb)
 
 /* Root lists: events in triangle order, radix sorted on (position, type); the sort is stable,
  * so ties stay ordered by triangle. */
-static kdrt_status root_lists(ctx *c, const uint32_t *tris, const box *tb, uint32_t n, lists *L)
+static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L)
 {
     size_t total = 0, per[3] = {0, 0, 0};
     for (int a = 0; a < 3; a++) {
@@ -844,10 +864,10 @@ static kdrt_status root_lists(ctx *c, const uint32_t *tris, const box *tb, uint3
         for (uint32_t i = 0; i < n; i++) {
             const float lo = tb[i].lo[a], hi = tb[i].hi[a];
             if (lo == hi) {
-                e[m++] = ev_make(lo, EV_PLANAR, tris[i]);
+                e[m++] = ev_make(lo, EV_PLANAR, i);
             } else {
-                e[m++] = ev_make(lo, EV_START, tris[i]);
-                e[m++] = ev_make(hi, EV_END, tris[i]);
+                e[m++] = ev_make(lo, EV_START, i);
+                e[m++] = ev_make(hi, EV_END, i);
             }
         }
         event *tmp = kdrt__malloc_array(m ? m : 1, sizeof *tmp);
@@ -863,6 +883,63 @@ static kdrt_status root_lists(ctx *c, const uint32_t *tris, const box *tb, uint3
         L->owned = NULL;
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory sorting events");
     }
+    return KDRT_OK;
+}
+
+static uint32_t spread_bits10(uint32_t x)
+{
+    x &= 0x3ffu;
+    x = (x | (x << 16)) & 0x030000ffu;
+    x = (x | (x << 8)) & 0x0300f00fu;
+    x = (x | (x << 4)) & 0x030c30c3u;
+    x = (x | (x << 2)) & 0x09249249u;
+    return x;
+}
+
+/* Reorder tris[0..n) (scene indices) and their boxes tb by the 30-bit Morton code of the box
+ * centres, ties by scene index, and copy their vertices to *verts_out in that order. */
+static kdrt_status morton_order(const ctx *c, uint32_t *tris, box *tb, uint32_t n, const box *root,
+                                float **verts_out)
+{
+    uint64_t *keys = kdrt__malloc_array(n ? 2 * (size_t)n : 2, sizeof *keys);
+    float *verts = kdrt__malloc_array(n ? 9 * (size_t)n : 9, sizeof *verts);
+    box *tmp_box = kdrt__malloc_array(n ? n : 1, sizeof *tmp_box);
+    if (!keys || !verts || !tmp_box) {
+        free(keys);
+        free(verts);
+        free(tmp_box);
+        return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory ordering triangles");
+    }
+    double scale[3];
+    for (int a = 0; a < 3; a++) {
+        const double ext = (double)root->hi[a] - root->lo[a];
+        scale[a] = ext > 0 ? 1023.0 / ext : 0.0;
+    }
+    for (uint32_t i = 0; i < n; i++) {
+        uint32_t code = 0;
+        for (int a = 0; a < 3; a++) {
+            const double mid = 0.5 * ((double)tb[i].lo[a] + tb[i].hi[a]);
+            uint32_t q = (uint32_t)((mid - root->lo[a]) * scale[a]);
+            code |= spread_bits10(q > 1023 ? 1023 : q) << a;
+        }
+        keys[i] = ((uint64_t)code << 32) | i; /* i: position in tris, itself in scene order */
+    }
+    radix_sort(keys, keys + n, n, 32);
+    memcpy(tmp_box, tb, (size_t)n * sizeof *tb);
+    for (uint32_t i = 0; i < n; i++) {
+        const uint32_t j = (uint32_t)keys[i];
+        tb[i] = tmp_box[j];
+        keys[n + i] = tris[j];
+    }
+    for (uint32_t i = 0; i < n; i++) {
+        tris[i] = (uint32_t)keys[n + i];
+        const float *v[3];
+        tri_verts(c, tris[i], v);
+        for (int k = 0; k < 3; k++) memcpy(&verts[9 * (size_t)i + 3 * k], v[k], 3 * sizeof(float));
+    }
+    free(keys);
+    free(tmp_box);
+    *verts_out = verts;
     return KDRT_OK;
 }
 
@@ -913,6 +990,7 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     kdrt_status st = KDRT_OK;
     kdrt_tree *tree = calloc(1, sizeof *tree);
     uint32_t *tris = NULL;
+    float *verts = NULL;
     box *tb = NULL;
     pnode *top = NULL;
     lists L;
@@ -942,6 +1020,11 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     }
     c.max_depth = options->max_depth ? options->max_depth : auto_depth(n);
     if (c.max_depth > 64) c.max_depth = 64;
+    c.n_tris = n;
+    st = morton_order(&c, tris, tb, n, &root, &verts);
+    if (st != KDRT_OK) goto done;
+    c.scene_index = tris;
+    c.verts = verts;
 
     c.scratch = calloc((size_t)c.threads, sizeof *c.scratch);
     if (!c.scratch) {
@@ -949,7 +1032,7 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
         goto done;
     }
     for (int i = 0; i < c.threads; i++) {
-        c.scratch[i].cls = calloc(c.scene_tris ? c.scene_tris : 1, 1);
+        c.scratch[i].cls = calloc(n ? n : 1, 1);
         if (!c.scratch[i].cls) {
             st = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory");
             goto done;
@@ -960,10 +1043,8 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
         st = kdrt__fail(KDRT_ERR_CANCELLED, "kd-tree build cancelled by the progress callback");
         goto done;
     }
-    st = root_lists(&c, tris, tb, n, &L);
-    free(tris);
+    st = root_lists(&c, tb, n, &L);
     free(tb);
-    tris = NULL;
     tb = NULL;
     if (st != KDRT_OK) goto done;
 
@@ -1004,6 +1085,10 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     pnode_free(top);
     top = NULL;
     free_scratch(&c);
+    free(tris);
+    free(verts);
+    tris = NULL;
+    verts = NULL;
 
     kdrt__tri *tri_data = NULL;
     st = kdrt__tris_build(scene, &tri_data);
@@ -1034,6 +1119,7 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
 
 done:
     free(tris);
+    free(verts);
     free(tb);
     free(L.owned);
     pnode_free(top);
