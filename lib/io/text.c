@@ -373,8 +373,9 @@ bool kdrt__parse_int(const char **pp, const char *end, int64_t *value)
     int64_t v = 0;
     const int64_t limit = (int64_t)1 << 62;
     while (p < end && is_digit(*p)) {
-        v = v * 10 + (*p++ - '0');
-        if (v > limit) return false;
+        int d = *p++ - '0';
+        if (v > (limit - d) / 10) return false;
+        v = v * 10 + d;
     }
     if (!at_terminator(p, end)) return false;
     *value = neg ? -v : v;
