@@ -535,6 +535,9 @@ static kdrt_status check_tri_data(const char *name, const kdrt__file_view *v)
     return KDRT_OK;
 }
 
+/* The pending right sibling of the walk. The cell is kept as separate floats and copied float
+ * by float: copying whole structs right after a partial write stalls on store forwarding, which
+ * made this walk three times slower. */
 typedef struct dfs_entry {
     uint32_t node, depth;
     float lo[3], hi[3];
@@ -560,68 +563,78 @@ static kdrt_status check_nodes(const char *name, kdrt__file_view *v)
     uint32_t n = (uint32_t)v->node_count;
     uint8_t *has_parent = calloc((n + 7) / 8, 1);
     if (!has_parent) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "%s: out of memory checking nodes", name);
+    /* One pending sibling per level at most, so the stack never exceeds the depth limit. */
     dfs_entry stack[KDRT__FILE_MAX_DEPTH + 2];
     const uint8_t *b = v->sec[KDRT__SEC_BOUNDS];
-    size_t top = 0;
-    stack[top].node = 0;
-    stack[top].depth = 0;
+    float lo[3], hi[3];
     for (int k = 0; k < 3; k++) {
-        stack[top].lo[k] = rdf32(b + 4 * k);
-        stack[top].hi[k] = rdf32(b + 12 + 4 * k);
+        lo[k] = rdf32(b + 4 * k);
+        hi[k] = rdf32(b + 12 + 4 * k);
     }
-    top = 1;
-    uint64_t visited = 0, leaves = 0, empty = 0;
-    uint32_t max_depth = 0;
+    size_t top = 0;
+    uint32_t node = 0, depth = 0, max_depth = 0;
+    uint64_t visited = 0, leaves = 0, empty = 0, leaf_ref_count = v->leaf_ref_count;
     kdrt_status status = KDRT_OK;
-    while (top && !status) {
-        dfs_entry e = stack[--top];
-        const kdrt__node *nd = &nodes[e.node];
+    for (;;) {
+        const kdrt__node nd = nodes[node];
         visited++;
-        if (e.depth > max_depth) max_depth = e.depth;
-        if (kdrt__node_is_leaf(nd)) {
-            uint64_t first = kdrt__node_index(nd), count = nd->word.prim_count;
-            if (first + count > v->leaf_ref_count)
+        if (kdrt__node_is_leaf(&nd)) {
+            uint64_t first = kdrt__node_index(&nd), count = nd.word.prim_count;
+            if (KDRT__UNLIKELY(first + count > leaf_ref_count)) {
                 status = FORMAT("%s: node %u: leaf list [%llu, %llu) beyond the %llu leaf references",
-                                name, e.node, ULL(first), ULL(first + count), ULL(v->leaf_ref_count));
-            leaves++;
-            empty += count == 0;
-            continue;
-        }
-        uint32_t axis = kdrt__node_axis(nd), left = kdrt__node_index(nd);
-        float split = nd->word.split;
-        if (!isfinite(split) || split < e.lo[axis] || split > e.hi[axis]) {
-            status = FORMAT("%s: node %u: split %g on axis %u outside its cell [%g, %g]", name,
-                            e.node, (double)split, axis, (double)e.lo[axis], (double)e.hi[axis]);
-            break;
-        }
-        if (left <= e.node || left >= n - 1) {
-            status = FORMAT("%s: node %u: children %u and %u must lie in (%u, %u)", name, e.node,
-                            left, left + 1, e.node, n);
-            break;
-        }
-        if (e.depth + 1 > KDRT__FILE_MAX_DEPTH) {
-            status = FORMAT("%s: node %u: children at depth %u, deeper than %u", name, e.node,
-                            e.depth + 1, KDRT__FILE_MAX_DEPTH);
-            break;
-        }
-        for (uint32_t c = left; c <= left + 1; c++) {
-            if (has_parent[c >> 3] & (1u << (c & 7))) {
-                status = FORMAT("%s: node %u has two parents", name, c);
+                                name, node, ULL(first), ULL(first + count), ULL(leaf_ref_count));
                 break;
             }
-            has_parent[c >> 3] |= (uint8_t)(1u << (c & 7));
+            if (depth > max_depth) max_depth = depth;
+            leaves++;
+            empty += count == 0;
+            if (!top) break;
+            top--;
+            node = stack[top].node;
+            depth = stack[top].depth;
+            for (int k = 0; k < 3; k++) {
+                lo[k] = stack[top].lo[k];
+                hi[k] = stack[top].hi[k];
+            }
+            continue;
         }
-        if (status) break;
-        /* Push right then left so the left subtree is walked first; the stack then never holds
-         * more than one pending sibling per level. */
-        dfs_entry r = e, l = e;
-        r.node = left + 1;
-        l.node = left;
-        r.depth = l.depth = e.depth + 1;
-        r.lo[axis] = split;
-        l.hi[axis] = split;
-        stack[top++] = r;
-        stack[top++] = l;
+        uint32_t axis = kdrt__node_axis(&nd), left = kdrt__node_index(&nd);
+        float split = nd.word.split;
+        if (KDRT__UNLIKELY(!isfinite(split) || split < lo[axis] || split > hi[axis])) {
+            status = FORMAT("%s: node %u: split %g on axis %u outside its cell [%g, %g]", name,
+                            node, (double)split, axis, (double)lo[axis], (double)hi[axis]);
+            break;
+        }
+        if (KDRT__UNLIKELY(left <= node || left >= n - 1)) {
+            status = FORMAT("%s: node %u: children %u and %u must lie in (%u, %u)", name, node,
+                            left, left + 1, node, n);
+            break;
+        }
+        if (KDRT__UNLIKELY(depth + 1 > KDRT__FILE_MAX_DEPTH)) {
+            status = FORMAT("%s: node %u: children at depth %u, deeper than %u", name, node,
+                            depth + 1, KDRT__FILE_MAX_DEPTH);
+            break;
+        }
+        /* left is even or odd; the pair (left, left+1) may straddle a byte of the bitmap */
+        uint32_t c0 = left, c1 = left + 1;
+        if (KDRT__UNLIKELY((has_parent[c0 >> 3] >> (c0 & 7) & 1) | (has_parent[c1 >> 3] >> (c1 & 7) & 1))) {
+            status = FORMAT("%s: node %u has two parents", name,
+                            (has_parent[c0 >> 3] >> (c0 & 7) & 1) ? c0 : c1);
+            break;
+        }
+        has_parent[c0 >> 3] |= (uint8_t)(1u << (c0 & 7));
+        has_parent[c1 >> 3] |= (uint8_t)(1u << (c1 & 7));
+        dfs_entry *r = &stack[top++];
+        r->node = c1;
+        r->depth = depth + 1;
+        for (int k = 0; k < 3; k++) {
+            r->lo[k] = lo[k];
+            r->hi[k] = hi[k];
+        }
+        r->lo[axis] = split;
+        hi[axis] = split;
+        node = c0;
+        depth++;
     }
     free(has_parent);
     if (status) return status;
