@@ -41,16 +41,22 @@ for _name, _args, _res in _lib.FUNCTIONS:
     setattr(_lib.C, _name, _Counting(_name, getattr(_lib.C, _name)))
 
 COLLECTED_MODULES = set()
+DESELECTED = []
 
 
-def pytest_collection_modifyitems(session, config, items):
-    for item in items:
+def pytest_deselected(items):
+    DESELECTED.extend(items)
+
+
+def pytest_collection_finish(session):
+    for item in session.items:
         COLLECTED_MODULES.add(os.path.basename(str(item.fspath)))
 
 
 def all_modules_collected():
+    """True when the session runs every test of this directory (no file left out, no -k)."""
     mine = {os.path.basename(p) for p in glob.glob(os.path.join(HERE, "test_*.py"))}
-    return mine <= COLLECTED_MODULES
+    return mine <= COLLECTED_MODULES and not DESELECTED
 
 
 def scenes_dir():
