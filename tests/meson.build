@@ -9,6 +9,7 @@ test_env.set('KDRT_BUILD_ROOT', meson.project_build_root())
 
 subdir('unit')
 subdir('bench')
+subdir('python')
 
 # meson install into a temporary prefix, then C and C++ programs built with pkg-config.
 test('install', find_program('install/install_test.sh'),
