@@ -9,7 +9,8 @@
 void *kdrt__malloc_array(size_t count, size_t size)
 {
     if (size != 0 && count > SIZE_MAX / size) return NULL;
-    return malloc(count * size ? count * size : 1);
+    size_t bytes = count * size;
+    return malloc(bytes ? bytes : 1);
 }
 
 void *kdrt__calloc_array(size_t count, size_t size)
@@ -21,7 +22,8 @@ void *kdrt__calloc_array(size_t count, size_t size)
 void *kdrt__realloc_array(void *p, size_t count, size_t size)
 {
     if (size != 0 && count > SIZE_MAX / size) return NULL;
-    return realloc(p, count * size ? count * size : 1);
+    size_t bytes = count * size;
+    return realloc(p, bytes ? bytes : 1);
 }
 
 void *kdrt__aligned_alloc(size_t bytes)

@@ -1,5 +1,4 @@
 /* testutil.c - locating shared scenes and temporary files for the unit tests. */
-#define _GNU_SOURCE
 #include "testutil.h"
 
 #include <stdio.h>
