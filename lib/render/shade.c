@@ -393,7 +393,10 @@ static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t dep
     bool ka_zero = m->ambient[0] == 0.0f && m->ambient[1] == 0.0f && m->ambient[2] == 0.0f;
     const float *ka = ka_zero ? m->diffuse : m->ambient;
     for (int i = 0; i < 3; i++) rgb[i] = m->emission[i] + opacity * ka[i] * ctx->opt.ambient[i];
-    direct_light(ctx, &sf, opacity, rng, rgb, counters);
+    /* A surface with neither diffuse nor specular response (clear glass, a perfect mirror)
+     * needs no light samples and so no shadow rays. */
+    if (opacity * max3(m->diffuse) > 0.0f || max3(m->specular) > 0.0f)
+        direct_light(ctx, &sf, opacity, rng, rgb, counters);
 
     if (depth >= ctx->opt.max_depth) return;
     float tmp[3];
