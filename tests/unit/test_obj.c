@@ -389,6 +389,7 @@ static void test_long_face_line(void **state)
     assert_int_equal(load_with(p, 0, NULL, &s), KDRT_OK);
     assert_int_equal(info_of(s).triangle_count, n - 2);
     kdrt_scene_release(s);
+    remove(p);
 }
 
 static void test_gzip_by_magic(void **state)
@@ -926,6 +927,40 @@ static void test_error_overlong_line(void **state)
     assert_int_equal(kdrt__obj_load_limited(p, NULL, 0, &s), KDRT_OK);
     assert_int_equal(info_of(s).triangle_count, 300000 - 2);
     kdrt_scene_release(s);
+    remove(p);
+}
+
+static void test_fixture_l_shape(void **state)
+{
+    (void)state;
+    /* A checked-in fixture: CRLF, o, mtllib next to the OBJ, v//vn hexagon. */
+    char buf[4096];
+    const char *p = kdrt_test_source_path("tests/data/obj/l-shape.obj", buf, sizeof buf);
+    kdrt_scene *s = NULL;
+    warnings w;
+    assert_int_equal(load_with(p, 0, &w, &s), KDRT_OK);
+    assert_int_equal(w.count, 0);
+    kdrt_scene_info info = info_of(s);
+    assert_int_equal(info.triangle_count, 4);
+    assert_int_equal(info.normal_count, 1);
+    assert_int_equal(info.group_count, 1);
+    assert_int_equal(info.material_count, 1);
+    assert_string_equal(kdrt_scene_material_name(s, 0), "clay");
+    kdrt_material m;
+    assert_int_equal(kdrt_scene_get_material(s, 0, &m), KDRT_OK);
+    assert_true(m.diffuse[0] == 0.7f && m.illum == 1);
+    double area = 0;
+    for (uint64_t t = 0; t < info.triangle_count; t++) {
+        float v[9];
+        uint32_t mat;
+        assert_int_equal(kdrt_scene_get_triangle(s, t, v, &mat), KDRT_OK);
+        assert_int_equal(mat, 0);
+        double cx = (v[0] + v[3] + v[6]) / 3, cy = (v[1] + v[4] + v[7]) / 3;
+        assert_false(cx > 1 && cy > 1); /* nothing in the missing square */
+        area += tri_area(v, NULL);
+    }
+    assert_true(fabs(area - 3.0) < 1e-6);
+    kdrt_scene_release(s);
 }
 
 static void test_error_overlong_line_default_limit(void **state)
@@ -1276,6 +1311,7 @@ int main(void)
         cmocka_unit_test(test_error_directory),
         cmocka_unit_test(test_error_missing_file),
         cmocka_unit_test(test_invalid_arguments),
+        cmocka_unit_test(test_fixture_l_shape),
         cmocka_unit_test(test_parse_float_cases),
         cmocka_unit_test(test_parse_float_round_trip),
         cmocka_unit_test(test_parse_int),
