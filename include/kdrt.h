@@ -59,12 +59,15 @@ extern "C" {
 /** Version as one integer, MAJOR*10000 + MINOR*100 + PATCH. */
 #define KDRT_VERSION_NUMBER (KDRT_VERSION_MAJOR * 10000 + KDRT_VERSION_MINOR * 100 + KDRT_VERSION_PATCH)
 
-#if defined(_WIN32)
-#  define KDRT_API __declspec(dllimport)
-#elif defined(__GNUC__) && defined(KDRT_BUILDING_LIBRARY)
-#  define KDRT_API __attribute__((visibility("default")))
-#else
-#  define KDRT_API
+/* KDRT_API marks exported functions; a user may predefine it (e.g. for a static build). */
+#ifndef KDRT_API
+#  if defined(_WIN32)
+#    define KDRT_API __declspec(dllimport)
+#  elif defined(__GNUC__) && defined(KDRT_BUILDING_LIBRARY)
+#    define KDRT_API __attribute__((visibility("default")))
+#  else
+#    define KDRT_API
+#  endif
 #endif
 
 /** Index meaning "none": the prim of a missed ray, an absent material or normal. */
@@ -506,6 +509,245 @@ KDRT_API kdrt_status kdrt_scene_hash(const kdrt_scene *scene, uint64_t *hash);
  *  tree saved and loaded again (the loader checks the stored hash against it). Errors:
  *  KDRT_ERR_INVALID_ARGUMENT (NULL), KDRT_ERR_OUT_OF_MEMORY. Thread-safe. @since 0.1 */
 KDRT_API kdrt_status kdrt_tree_scene_hash(const kdrt_tree *tree, uint64_t *hash);
+
+/* ------------------------------------------------------------------------------------------ */
+/* Camera                                                                                      */
+/* ------------------------------------------------------------------------------------------ */
+
+/* A pinhole camera: eye position, a point looked at, an up vector, the vertical field of view
+ * and the image size in pixels. Image coordinates: x to the right, y downwards, pixel (i, j)
+ * covers [i, i+1) x [j, j+1) and its centre is (i + 0.5, j + 0.5). The horizontal field of view
+ * follows from the aspect ratio width/height.
+ *
+ * Valid parameters: all finite; eye != look_at; up not parallel to look_at - eye; fov in
+ * (0, 180) degrees; width and height in [1, 65536]. Every setter and navigation operation
+ * validates its result and returns KDRT_ERR_INVALID_ARGUMENT, leaving the camera unchanged,
+ * otherwise. A camera may be used by one thread at a time while it is modified; renders copy the
+ * camera when they start, so changing it afterwards does not affect a running render. */
+
+/** Directions of the navigation operations. */
+typedef enum kdrt_direction {
+    KDRT_DIRECTION_UP = 0,
+    KDRT_DIRECTION_DOWN = 1,
+    KDRT_DIRECTION_LEFT = 2,
+    KDRT_DIRECTION_RIGHT = 3
+} kdrt_direction;
+
+/** Create a camera. All vectors are copied.
+ *  @param out  receives a camera with one reference; set to NULL on failure
+ *  @return KDRT_ERR_INVALID_ARGUMENT (NULL pointers or invalid parameters, see above),
+ *          KDRT_ERR_OUT_OF_MEMORY. Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_create(const float eye[3], const float look_at[3],
+                                        const float up[3], float fov_degrees, uint32_t width,
+                                        uint32_t height, kdrt_camera **out);
+
+/** Add one reference (a camera shared by several owners). NULL is ignored. Thread-safe.
+ *  @since 0.1 */
+KDRT_API void kdrt_camera_retain(kdrt_camera *camera);
+
+/** Drop one reference; the last frees the camera. NULL is ignored. Thread-safe. @since 0.1 */
+KDRT_API void kdrt_camera_release(kdrt_camera *camera);
+
+/** Set eye, look-at point and up vector together. Errors: KDRT_ERR_INVALID_ARGUMENT.
+ *  @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_set_view(kdrt_camera *camera, const float eye[3],
+                                          const float look_at[3], const float up[3]);
+
+/** Set the vertical field of view in degrees, in (0, 180). Errors: KDRT_ERR_INVALID_ARGUMENT.
+ *  @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_set_fov(kdrt_camera *camera, float fov_degrees);
+
+/** Set the image size in pixels. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_set_size(kdrt_camera *camera, uint32_t width, uint32_t height);
+
+/** Read the view: any out-pointer may be NULL. Errors: KDRT_ERR_INVALID_ARGUMENT (NULL camera).
+ *  @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_get_view(const kdrt_camera *camera, float eye[3],
+                                          float look_at[3], float up[3]);
+
+/** Read the vertical field of view (degrees) and the image size; any out-pointer may be NULL.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL camera). @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_get_lens(const kdrt_camera *camera, float *fov_degrees,
+                                          uint32_t *width, uint32_t *height);
+
+/** Tilt (turn) the view direction by `degrees` about the eye, which stays put; the look-at
+ *  point moves on the sphere around the eye. LEFT/RIGHT turn about the up vector; UP/DOWN turn
+ *  about the camera's right axis and rotate the up vector with the view, so repeated tilts never
+ *  reach a degenerate view and a tilt is undone exactly by the opposite tilt (up is then the
+ *  camera's orthonormal up). Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, NaN, unknown direction).
+ *  @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_tilt(kdrt_camera *camera, kdrt_direction direction,
+                                      float degrees);
+
+/** Zoom by moving the eye along the view direction (the field of view is kept, so perspective
+ *  changes as with a real dolly): the distance from eye to look-at point is divided by factor.
+ *  factor > 1 zooms in, 0 < factor < 1 zooms out. Errors: KDRT_ERR_INVALID_ARGUMENT (factor not
+ *  finite and positive). @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_zoom(kdrt_camera *camera, float factor);
+
+/** Orbit: move the camera by `degrees` around `centre` (NULL: the look-at point), rotating eye
+ *  and look-at point together so the view of the centre is kept; the distance to the centre is
+ *  preserved. LEFT/RIGHT rotate about the up vector through the centre (LEFT moves the camera
+ *  towards its left), UP/DOWN about the camera's right axis through the centre (UP moves the
+ *  camera up), rotating the up vector along as kdrt_camera_tilt() does.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_orbit(kdrt_camera *camera, const float centre[3],
+                                       kdrt_direction direction, float degrees);
+
+/** "Fit the scene in view": keep the view direction, up vector and field of view, look at the
+ *  centre of the box [bounds_min, bounds_max] and move the eye back until the box's bounding
+ *  sphere lies inside the view frustum (both horizontally and vertically). A box of zero size is
+ *  treated as a sphere of radius 1e-3 times the largest coordinate magnitude (or 1e-3).
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, NaN, min > max). @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_fit(kdrt_camera *camera, const float bounds_min[3],
+                                     const float bounds_max[3]);
+
+/** kdrt_camera_fit() on the bounding box of a scene's triangles. Errors:
+ *  KDRT_ERR_INVALID_ARGUMENT (NULL, or a scene without triangles). @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_fit_scene(kdrt_camera *camera, const kdrt_scene *scene);
+
+/** The primary ray through image point (x, y) (pixel centres at i + 0.5; sub-pixel positions
+ *  allowed, and points outside the image extrapolate the view): org = eye, dir of unit length,
+ *  tnear = 0, tfar = INFINITY. Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, NaN x or y).
+ *  Thread-safe for concurrent readers. @since 0.1 */
+KDRT_API kdrt_status kdrt_camera_ray(const kdrt_camera *camera, float x, float y, kdrt_ray *ray);
+
+/* ------------------------------------------------------------------------------------------ */
+/* Rendering                                                                                   */
+/* ------------------------------------------------------------------------------------------ */
+
+/* Whitted ray tracing with the Phong reflection model. For a hit with material m, unit shading
+ * normal N (interpolated vertex normals when the triangle has them, the geometric normal
+ * otherwise, both turned towards the incoming ray), unit view vector V and light vector L:
+ *
+ *   colour = m.emission
+ *          + (1 - m.transparency) * ka * options.ambient
+ *          + sum over lights and their samples, if the sample is not in shadow:
+ *                E * ((1 - m.transparency) * m.diffuse * max(0, N.L)
+ *                     + m.specular * max(0, R.V)^m.shininess),   R = 2(N.L)N - L
+ *          + m.reflectivity * tint * trace(mirror ray, D - 2(D.N)N)
+ *          + m.transparency * m.transmission_filter * trace(refracted ray)
+ *
+ * with ka = m.ambient, or m.diffuse when m.ambient is all zero (MTL files often leave Ka at 0),
+ * tint = m.specular / max(m.specular) (1 1 1 when the specular colour is black), and E the light
+ * reaching the point:
+ *   point:  color * intensity / (a + b d + c d^2)
+ *   spot:   the same times max(0, cos theta)^spot_exponent inside the cone, 0 outside
+ *   area:   the parallelogram sampled on an s x s stratified jittered grid, s = round(sqrt(
+ *           area_light_samples)); each sample is a point light of intensity intensity / s^2
+ *   emissive triangles (KDRT_LIGHT_TRIANGLES, or automatically, see below): s*s samples spread
+ *           over the triangles by area; a sample at distance d with cosine cos_l on the light
+ *           carries emission * total_area * |cos_l| / (s^2 d^2).
+ * Refraction uses Snell's law with eta = 1/ior when the ray enters the surface (dir . N_geometric
+ * < 0) and ior when it leaves; under total internal reflection the transmitted share goes into
+ * the mirror direction instead. Rays that leave the scene return options.background. Materials
+ * with illum 0 return m.diffuse unlit. A secondary ray is traced only while the path's remaining
+ * weight (the product of reflectivity/transparency factors, largest colour component) is at
+ * least min_contribution and its depth is below max_depth (primary rays have depth 0).
+ *
+ * Lights: the scene's lights. When the scene has no lights, its emissive triangles (material
+ * emission != 0) are area lights; when it has neither, a default white point light of intensity
+ * 1 without fall-off is placed at the eye, raised along the camera's up vector by a quarter of
+ * the eye-to-look-at distance ("headlight", so shadows fall visibly below objects).
+ *
+ * Secondary rays start at the hit point computed from the barycentrics, offset along the
+ * geometric normal by 2^-18 times the largest vertex coordinate magnitude of the triangle
+ * (and at least 2^-100), so self-intersection is avoided at any scene scale.
+ *
+ * Output: linear RGB floats, unclamped, row-major from the top-left pixel, 3 floats per pixel.
+ * The result is a pure function of (tree, camera, options without threads/schedule/chunk/tile
+ * size): identical bits for any thread count, schedule and tiling, and kdrt_render_tile() gives
+ * exactly the corresponding region of kdrt_render(). */
+
+/** Anti-aliasing modes. */
+typedef enum kdrt_aa_mode {
+    KDRT_AA_OFF = 0,      /**< one ray through each pixel centre */
+    KDRT_AA_ADAPTIVE = 1, /**< rays at pixel corners; where the 4 corner colours of a pixel differ
+                               by more than aa_threshold (in any channel), 5 new rays (edge
+                               midpoints and centre) split it into 4 quads, recursively up to
+                               aa_max_depth; each quad contributes the mean of its corners */
+    KDRT_AA_JITTER = 2,   /**< aa_grid x aa_grid jittered samples per pixel (seeded) */
+    KDRT_AA_UNIFORM = 3   /**< aa_grid x aa_grid stratified samples at sub-cell centres */
+} kdrt_aa_mode;
+
+/** OpenMP schedules for the tiles of a frame. */
+typedef enum kdrt_schedule {
+    KDRT_SCHEDULE_STATIC = 0,
+    KDRT_SCHEDULE_DYNAMIC = 1,
+    KDRT_SCHEDULE_GUIDED = 2
+} kdrt_schedule;
+
+/** Options of kdrt_render() and kdrt_render_tile(). Initialise with kdrt_render_options_init(). */
+typedef struct kdrt_render_options {
+    uint32_t max_depth;          /**< maximum recursion depth of secondary rays, default 5 */
+    float min_contribution;      /**< stop a path when its weight falls below, default 1/256 */
+    float background[3];         /**< colour of rays that leave the scene, default 0 0 0 */
+    float ambient[3];            /**< ambient light intensity, default 0.1 0.1 0.1 */
+    uint32_t area_light_samples; /**< samples per area light, rounded to a square, default 16 */
+    int32_t shadows;             /**< nonzero: trace shadow rays (default 1) */
+    int32_t aa_mode;             /**< kdrt_aa_mode, default KDRT_AA_OFF */
+    float aa_threshold;          /**< adaptive: colour difference that splits, default 0.1 */
+    uint32_t aa_max_depth;       /**< adaptive: maximum subdivision depth, default 2 */
+    uint32_t aa_grid;            /**< jitter/uniform: n of n x n samples, 1..64, default 4 */
+    int32_t threads;             /**< 0 = all cores (default) */
+    int32_t schedule;            /**< kdrt_schedule, default KDRT_SCHEDULE_DYNAMIC */
+    uint32_t chunk;              /**< tiles per OpenMP chunk, 0 = the schedule's default */
+    uint32_t tile_size;          /**< tile edge in pixels, 1..1024, default 16 */
+    uint32_t reserved;           /**< must be 0 */
+    uint64_t seed;               /**< seeds jitter and area-light sampling, default 0 */
+} kdrt_render_options;
+
+/** Fill o with the defaults listed above. @since 0.1 */
+KDRT_API void kdrt_render_options_init(kdrt_render_options *o);
+
+/** Counts and time of one render. Ray counts do not depend on threads or schedule. */
+typedef struct kdrt_render_stats {
+    uint64_t primary_rays;     /**< first camera ray per pixel (or per pixel corner, adaptive) */
+    uint64_t supersample_rays; /**< further camera rays of anti-aliasing */
+    uint64_t shadow_rays;
+    uint64_t reflection_rays;  /**< mirror rays, including total internal reflection */
+    uint64_t refraction_rays;
+    uint64_t pixels_supersampled; /**< pixels that took more than their base samples */
+    double seconds;            /**< wall-clock time of the call */
+    double mrays_per_second;   /**< all rays / seconds / 1e6 */
+} kdrt_render_stats;
+
+/** Render the camera's full image of tree's scene into rgb_out (width*height*3 floats, caller
+ *  owned, written completely). options may be NULL (defaults); stats may be NULL.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL tree/camera/rgb_out, bad options),
+ *  KDRT_ERR_OUT_OF_MEMORY. The tree and camera are only read; any number of renders may share
+ *  them, but the scene's lights and materials must not change meanwhile. @since 0.1 */
+KDRT_API kdrt_status kdrt_render(const kdrt_tree *tree, const kdrt_camera *camera,
+                                 const kdrt_render_options *options, float *rgb_out,
+                                 kdrt_render_stats *stats);
+
+/** Render the sub-rectangle [x0, x0+w) x [y0, y0+h) of the camera's image into rgb_out (w*h*3
+ *  floats, row-major, caller owned). The pixels are bit-identical to the same pixels of
+ *  kdrt_render() with the same options, whatever the tiling (for distributing a frame over
+ *  processes). stats may be NULL. Errors: KDRT_ERR_INVALID_ARGUMENT (rectangle empty or outside
+ *  the image, NULL pointers, bad options), KDRT_ERR_OUT_OF_MEMORY. @since 0.1 */
+KDRT_API kdrt_status kdrt_render_tile(const kdrt_tree *tree, const kdrt_camera *camera,
+                                      const kdrt_render_options *options, uint32_t x0,
+                                      uint32_t y0, uint32_t w, uint32_t h, float *rgb_out,
+                                      kdrt_render_stats *stats);
+
+/** Image file formats. */
+typedef enum kdrt_image_format {
+    KDRT_IMAGE_AUTO = 0, /**< from the extension: .png, .ppm, .pfm (case-insensitive) */
+    KDRT_IMAGE_PNG = 1,  /**< 8-bit sRGB */
+    KDRT_IMAGE_PPM = 2,  /**< binary P6, 8-bit sRGB */
+    KDRT_IMAGE_PFM = 3   /**< "PF" 32-bit float little-endian, linear, unclamped, bottom row first */
+} kdrt_image_format;
+
+/** Write an image of linear RGB floats (w*h*3, row-major from the top; borrowed for the call).
+ *  8-bit formats clamp each value to [0, 1] (NaN gives 0) and apply the sRGB transfer curve
+ *  (IEC 61966-2-1) before rounding. The file is written to a temporary file in the same folder
+ *  and renamed over path, so readers never see a partial image.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, zero size, unknown format or extension),
+ *  KDRT_ERR_IO (cannot write; kdrt_last_error() names the file), KDRT_ERR_OUT_OF_MEMORY.
+ *  Thread-safe. @since 0.1 */
+KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32_t w, uint32_t h,
+                                      kdrt_image_format format);
 
 #ifdef __cplusplus
 }

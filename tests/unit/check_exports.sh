@@ -8,7 +8,10 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 nm -D --defined-only "$lib" | awk '$2 == "T" { sub(/@.*/, "", $3); print $3 }' | sort -u > "$tmp/exported"
 # Function names in KDRT_API declarations (the name directly before the first '(').
-tr '\n' ' ' < "$header" | sed 's/;/;\n/g' | grep 'KDRT_API' | sed 's/(.*//' | awk '{ n = $NF; sub(/^\*+/, "", n); print n }' | sort -u > "$tmp/declared"
+# Preprocess (drops comments) with KDRT_API turned into a marker, then take the identifier before
+# the '(' that follows each marker.
+${CC:-cc} -E -P -DKDRT_API=KDRT_API_MARK "$header" | tr '\n' ' ' | grep -o 'KDRT_API_MARK[^;(]*(' |
+    sed 's/[[:space:]]*($//' | awk '{ n = $NF; sub(/^\*+/, "", n); print n }' | sort -u > "$tmp/declared"
 sed -n '/global:/,/local:/p' "$map" | grep -o 'kdrt_[a-z0-9_]*' | sort -u > "$tmp/mapped"
 status=0
 if ! diff -u "$tmp/declared" "$tmp/exported" > "$tmp/d1"; then

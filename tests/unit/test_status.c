@@ -100,8 +100,12 @@ static void test_struct_sizes(void **state)
     (void)state;
     assert_int_equal(sizeof(kdrt_ray), 32);
     assert_int_equal(sizeof(kdrt_hit), 16);
-    assert_int_equal(sizeof(kdrt_material), 19 * 4);
-    assert_int_equal(sizeof(kdrt_light), 28 * 4);
+    assert_int_equal(sizeof(kdrt_material), 80);
+    assert_int_equal(sizeof(kdrt_light), 92);
+    assert_int_equal(sizeof(kdrt_scene_info), 80);
+    assert_int_equal(sizeof(kdrt_tree_stats), 80);
+    assert_int_equal(sizeof(kdrt_build_options), 16 + 2 * sizeof(void *) + 8);
+    assert_int_equal(sizeof(kdrt_ray_batch), 48);
     assert_int_equal(sizeof(kdrt_status), 4);
 }
 
