@@ -8,6 +8,7 @@ test_env.set('KDRT_SOURCE_ROOT', meson.project_source_root())
 test_env.set('KDRT_BUILD_ROOT', meson.project_build_root())
 
 subdir('unit')
+subdir('cli')
 subdir('bench')
 subdir('python')
 

@@ -1,0 +1,21 @@
+# Command-line tests of kdbuild (suite 'cli'), the golden-file generator, and the slow variant of
+# test_format (suite 'slow': the round trip also on dragon-400k, showcase and dragon-1600k).
+make_golden = executable('make_golden', '../golden/make_golden.c',
+  dependencies: [kdrt_internal_dep],
+  include_directories: [inc_public, inc_lib])
+
+test('format-slow', executable('test_format_slow', ['../unit/test_format.c', '../unit/testutil.c'],
+    c_args: ['-DKDRT_FORMAT_SLOW'],
+    dependencies: [kdrt_internal_dep, cmocka_dep],
+    include_directories: [inc_public, inc_lib]),
+  suite: 'slow', env: test_env, timeout: 1800)
+
+if is_variable('kdbuild_exe')
+  enospc_shim = shared_module('enospc_shim', 'enospc_shim.c',
+    dependencies: cc.find_library('dl', required: false))
+  test('kdbuild', find_program('sh'),
+    args: [files('test_kdbuild.sh'), kdbuild_exe, enospc_shim,
+           meson.project_source_root() / 'tests' / 'golden'],
+    depends: [enospc_shim],
+    suite: 'cli', env: test_env, timeout: 300)
+endif
