@@ -104,6 +104,21 @@ def test_struct_sizes():
     assert sorted(declared - set(_lib.STRUCT_SIZES)) == []
 
 
+def test_struct_sizes_match_the_c_unit_test():
+    """The sizes tests/unit/test_status.c asserts (test_struct_sizes) hold for the mirrors."""
+    path = os.path.join(SOURCE_ROOT, "tests", "unit", "test_status.c")
+    if not os.path.exists(path):
+        pytest.skip("tests/unit/test_status.c not found")
+    with open(path) as f:
+        text = f.read()
+    pairs = re.findall(r"assert_int_equal\(sizeof\((kdrt_\w+)\),\s*([^;]+)\);", text)
+    assert len(pairs) >= 5, "no struct size assertions found in test_status.c"
+    for name, expr in pairs:
+        expr = expr.replace("sizeof(void *)", str(ctypes.sizeof(ctypes.c_void_p)))
+        assert re.fullmatch(r"[\d\s+*()]+", expr), expr
+        assert ctypes.sizeof(getattr(_lib, name)) == eval(expr), name
+
+
 def test_struct_layout_matches_c_compiler(tmp_path):
     """Compile a C program printing sizeof/offsetof of every mirrored field and compare."""
     cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc") or shutil.which("clang")
