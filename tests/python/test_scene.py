@@ -75,6 +75,8 @@ def test_add_mesh_errors():
             scene.add_mesh(bad, QUAD_F)
         with pytest.raises(kdrt.InvalidArgumentError, match="material"):
             scene.add_mesh(QUAD_V, QUAD_F, material=3)
+        with pytest.raises(TypeError, match="integer"):
+            scene.add_mesh(QUAD_V, QUAD_F.astype(np.float32))
         with pytest.raises(ValueError):  # a non-numeric array is a clear error, not a crash
             scene.add_mesh("not an array", QUAD_F)
         assert scene.info.triangle_count == 0  # failures leave the scene unchanged

@@ -428,7 +428,10 @@ class Scene:
                                     "Scene.add_mesh: arrays borrowed from scene.positions/indices "
                                     "are still alive; adding a mesh would invalidate them")
         v = _mesh_array(vertices, "vertices", 3, np.float32)
-        f = _mesh_array(faces, "faces", 3, np.int64)
+        f = np.asarray(faces)
+        if f.size and f.dtype.kind not in "iu":
+            raise TypeError("faces must be integer vertex indices, not %s" % f.dtype)
+        f = _mesh_array(f, "faces", 3, np.int64)
         if f.size and (f.min() < 0 or f.max() >= len(v)):
             raise InvalidArgumentError(
                 _lib.ERR_INVALID_ARGUMENT, "Scene.add_mesh: face index %d out of range "
