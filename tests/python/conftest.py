@@ -19,7 +19,7 @@ if not os.environ.get("KDRT_LIBRARY") and os.environ.get("KDRT_BUILD_ROOT"):
     if os.path.exists(candidate):
         os.environ["KDRT_LIBRARY"] = candidate
 
-import kdrt  # noqa: E402
+import kdrt  # noqa: E402,F401  # loads the library before the table is wrapped
 from kdrt import _lib  # noqa: E402
 
 CALLS = collections.Counter()
@@ -73,10 +73,3 @@ def scene_path(name):
     if not os.path.exists(p):
         pytest.skip("shared scene %s not found" % p)
     return p
-
-
-def requires(*names):
-    """Skip when the loaded library does not export one of the C functions (a subsystem that
-    has not landed in this build); test_abi.py reports such gaps as failures."""
-    missing = [n for n in names if n in _lib.C.missing]
-    return pytest.mark.skipif(bool(missing), reason="library lacks %s" % ", ".join(missing))

@@ -2,7 +2,6 @@
 import gc
 import os
 
-import numpy as np
 import pytest
 
 import kdrt

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import kdrt
-from conftest import requires, scene_path
+from conftest import scene_path
 from meshes import icosphere
 
 QUAD_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float32)

@@ -7,9 +7,8 @@ The structs mirror include/kdrt.h field by field (tests/python/test_abi.py pins 
 import ctypes
 import ctypes.util
 import os
-import sys
 from ctypes import (POINTER, Structure, c_char_p, c_double, c_float, c_int, c_int32, c_size_t,
-                    c_uint8, c_uint32, c_uint64, c_void_p)
+                    c_uint32, c_uint64, c_void_p)
 
 # The header version these declarations were written against. The library's major version must
 # match (checked in load()); a newer minor only adds functions.
