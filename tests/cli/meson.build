@@ -19,3 +19,12 @@ if is_variable('kdbuild_exe')
     depends: [enospc_shim],
     suite: 'cli', env: test_env, timeout: 300)
 endif
+
+if is_variable('kdrender_exe')
+  test('kdrender', find_program('sh'),
+    args: [files('test_kdrender.sh'), kdrender_exe,
+           is_variable('kdbuild_exe') ? kdbuild_exe.full_path() : 'none',
+           meson.project_source_root() / 'scenes' / 'demo.obj'],
+    depends: is_variable('kdbuild_exe') ? [kdbuild_exe] : [],
+    suite: 'cli', env: test_env, timeout: 300)
+endif

@@ -1,0 +1,91 @@
+#!/bin/sh
+# Command-line behaviour of kdrender: exit codes and messages, output formats by extension,
+# --json, --frames numbering, identical images for any thread count and schedule, .kdtree input.
+# usage: test_kdrender.sh KDRENDER KDBUILD|none SCENE.obj
+set -u
+kdrender=$1 kdbuild=$2 scene=$3
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+failures=0 checks=0
+
+# expect CODE DESCRIPTION -- command...
+expect() {
+    code=$1 what=$2
+    shift 3
+    checks=$((checks + 1))
+    "$@" >"$tmp/out" 2>"$tmp/err"
+    got=$?
+    if [ "$got" -ne "$code" ]; then
+        echo "FAIL: $what: exit $got, expected $code"; sed 's/^/  stderr: /' "$tmp/err"
+        failures=$((failures + 1))
+        return 1
+    fi
+    echo "ok: $what (exit $got)"
+}
+grep_in() {
+    checks=$((checks + 1))
+    if ! grep -q -- "$2" "$1"; then
+        echo "FAIL: $3: '$2' not in $(basename "$1"):"; sed 's/^/  /' "$1"
+        failures=$((failures + 1))
+    fi
+}
+check() {
+    checks=$((checks + 1))
+    if ! eval "$1"; then echo "FAIL: $2"; failures=$((failures + 1)); fi
+}
+
+small="--size 24x16 --area-samples 1 -q"
+expect 0 "--help" -- "$kdrender" --help
+grep_in "$tmp/out" "usage: kdrender" "--help text"
+grep_in "$tmp/out" "point:X,Y,Z" "--help documents --light"
+expect 1 "no arguments" -- "$kdrender"
+expect 1 "unknown option" -- "$kdrender" "$scene" -o "$tmp/a.png" --frobnicate
+grep_in "$tmp/err" "unknown option" "unknown option message"
+expect 1 "missing output" -- "$kdrender" "$scene"
+expect 1 "bad --size" -- "$kdrender" "$scene" -o "$tmp/a.png" --size 10y10
+expect 1 "bad --aa" -- "$kdrender" "$scene" -o "$tmp/a.png" --aa sometimes
+expect 1 "bad --schedule" -- "$kdrender" "$scene" -o "$tmp/a.png" --schedule fair
+expect 1 "bad --light" -- "$kdrender" "$scene" -o "$tmp/a.png" --light point:1,2
+expect 1 "bad output extension" -- "$kdrender" "$scene" -o "$tmp/a.bmp"
+expect 1 "unknown material" -- "$kdrender" "$scene" -o "$tmp/a.png" $small --material nosuch:kd=1,0,0
+expect 1 "degenerate camera" -- "$kdrender" "$scene" -o "$tmp/a.png" $small --eye 0,5,0 --look-at 0,0,0
+expect 2 "missing input" -- "$kdrender" "$tmp/nonexistent.obj" -o "$tmp/a.png"
+grep_in "$tmp/err" "nonexistent.obj" "missing input names the file"
+printf 'v 0 0 0\nf 1 2 3\n' >"$tmp/bad.obj"
+expect 2 "malformed input" -- "$kdrender" "$tmp/bad.obj" -o "$tmp/a.png"
+expect 3 "unwritable output" -- "$kdrender" "$scene" -o "$tmp/no/such/dir/a.png" $small
+check '[ -z "$(ls "$tmp" | grep -v "^bad.obj$" | grep -v "^out$" | grep -v "^err$")" ]' "no leftovers after failures"
+
+expect 0 "png" -- "$kdrender" "$scene" -o "$tmp/a.png" $small
+check '[ "$(od -An -tx1 -N4 "$tmp/a.png" | tr -d " ")" = "89504e47" ]' "PNG signature"
+check '[ ! -s "$tmp/err" ]' "-q prints nothing"
+expect 0 "ppm" -- "$kdrender" "$scene" -o "$tmp/a.ppm" $small
+check '[ "$(head -c 2 "$tmp/a.ppm")" = "P6" ]' "PPM magic"
+expect 0 "pfm, 1 thread static" -- "$kdrender" "$scene" -o "$tmp/t1.pfm" $small --aa adaptive --threads 1 --schedule static
+check '[ "$(head -c 2 "$tmp/t1.pfm")" = "PF" ]' "PFM magic"
+expect 0 "pfm, 2 threads guided" -- "$kdrender" "$scene" -o "$tmp/t2.pfm" $small --aa adaptive --threads 2 --schedule guided,2 --tile 5
+check 'cmp -s "$tmp/t1.pfm" "$tmp/t2.pfm"' "same image for 1 and 2 threads"
+expect 0 "camera flags, lights, materials" -- "$kdrender" "$scene" -o "$tmp/c.png" $small \
+    --eye 0,1,3 --look-at 0,1,0 --up 0,1,0 --fov 50 --light point:0,1.5,1:1,1,1:2 \
+    --light spot:0,1.9,0:0,-1,0:40 --light area:-0.2,1.9,-0.2:0.4,0,0:0,0,0.4 --attenuation 1,0,0.1 \
+    --material 'mirror:reflect=0.5:kd=0.1,0.1,0.1' --background 0.1,0.2,0.3 --aa 2 --max-depth 3
+expect 0 "view fit with orbit" -- "$kdrender" "$scene" -o "$tmp/f.png" $small --view fit --orbit 30,10
+expect 0 "--json" -- "$kdrender" "$scene" -o "$tmp/j.png" $small --json
+grep_in "$tmp/out" '"mrays_per_second"' "--json has Mrays/s"
+grep_in "$tmp/out" '"shadow"' "--json has rays per kind"
+expect 0 "--stats" -- "$kdrender" "$scene" -o "$tmp/s.png" --size 24x16 --area-samples 1 --stats
+grep_in "$tmp/out" "Mrays/s" "--stats prints Mrays/s"
+expect 0 "--frames 3" -- "$kdrender" "$scene" -o "$tmp/anim.png" $small --frames 3
+check '[ -f "$tmp/anim_0001.png" ] && [ -f "$tmp/anim_0002.png" ] && [ -f "$tmp/anim_0003.png" ]' "numbered frames"
+check '! cmp -s "$tmp/anim_0001.png" "$tmp/anim_0002.png"' "frames differ along the path"
+
+if [ "$kdbuild" != none ] && [ -x "$kdbuild" ]; then
+    expect 0 "kdbuild the scene" -- "$kdbuild" "$scene" -o "$tmp/s.kdtree" -q
+    expect 0 ".kdtree input" -- "$kdrender" "$tmp/s.kdtree" -o "$tmp/k1.pfm" $small --aa adaptive --threads 1 --schedule static
+    check 'cmp -s "$tmp/k1.pfm" "$tmp/t1.pfm"' ".kdtree renders like the OBJ"
+    printf 'garbage' >"$tmp/bad.kdtree"
+    expect 2 "invalid .kdtree" -- "$kdrender" "$tmp/bad.kdtree" -o "$tmp/a.png"
+fi
+
+echo "$checks checks, $failures failures"
+[ "$failures" -eq 0 ]
