@@ -324,44 +324,68 @@ static inline void tri_verts(const ctx *c, uint32_t t, const float *v[3])
 
 static inline const float *build_verts(const ctx *c, uint32_t t) { return &c->verts[9 * (size_t)t]; }
 
-/* Conservative float bounds of the part of triangle t inside vox (Sutherland-Hodgman against
- * the six faces, in double), clamped to vox. Returns false when nothing is left. Comparisons are
- * inclusive, so a triangle that only touches the box keeps a degenerate, non-empty part. */
+/* One Sutherland-Hodgman step: keep the part of the polygon in[0..n) with x_a >= plane (above)
+ * or x_a <= plane (!above). Comparisons are inclusive, so a polygon touching the plane keeps
+ * a degenerate part. Returns the new vertex count. */
+static int clip_plane(const double (*in)[3], int n, double (*out)[3], int a, double plane, bool above)
+{
+    int m = 0;
+    const double *p = in[n - 1];
+    bool pin = above ? p[a] >= plane : p[a] <= plane;
+    for (int i = 0; i < n; i++) {
+        const double *q = in[i];
+        const bool qin = above ? q[a] >= plane : q[a] <= plane;
+        if (pin != qin) { /* the edge p-q crosses the plane */
+            const double u = (plane - p[a]) / (q[a] - p[a]);
+            for (int k = 0; k < 3; k++) out[m][k] = p[k] + u * (q[k] - p[k]);
+            out[m][a] = plane;
+            m++;
+        }
+        if (qin) {
+            out[m][0] = q[0];
+            out[m][1] = q[1];
+            out[m][2] = q[2];
+            m++;
+        }
+        p = q;
+        pin = qin;
+    }
+    return m;
+}
+
+/* Conservative float bounds of the part of triangle t inside vox (clipped against the faces of
+ * vox that its vertices cross, in double), clamped to vox. Returns false when nothing is left. */
 static bool clip_bounds(const ctx *c, uint32_t t, const box *vox, box *out)
 {
+    const float *v = build_verts(c, t);
+    float tlo[3], thi[3];
+    bool inside = true;
+    for (int a = 0; a < 3; a++) {
+        tlo[a] = fminf(v[a], fminf(v[3 + a], v[6 + a]));
+        thi[a] = fmaxf(v[a], fmaxf(v[3 + a], v[6 + a]));
+        inside = inside && tlo[a] >= vox->lo[a] && thi[a] <= vox->hi[a];
+    }
+    if (inside) {
+        memcpy(out->lo, tlo, sizeof tlo);
+        memcpy(out->hi, thi, sizeof thi);
+        return true;
+    }
     double poly[2][16][3];
     int n = 3, cur = 0;
-    const float *v = build_verts(c, t);
     for (int i = 0; i < 3; i++)
         for (int k = 0; k < 3; k++) poly[0][i][k] = v[3 * i + k];
-    for (int a = 0; a < 3 && n > 0; a++) {
-        for (int s = 0; s < 2 && n > 0; s++) {
-            const double plane = s == 0 ? vox->lo[a] : vox->hi[a];
-            const double sign = s == 0 ? 1.0 : -1.0; /* inside: sign * (x - plane) >= 0 */
-            double(*in)[3] = poly[cur], (*out_p)[3] = poly[cur ^ 1];
-            int n_in = 0;
-            for (int i = 0; i < n; i++) n_in += sign * (in[i][a] - plane) >= 0.0;
-            if (n_in == n) continue; /* the usual case: nothing to cut on this face */
-            if (n_in == 0) return false;
-            int m = 0;
-            for (int i = 0; i < n; i++) {
-                const double *p = in[i], *q = in[(i + 1) % n];
-                const bool pin = sign * (p[a] - plane) >= 0.0, qin = sign * (q[a] - plane) >= 0.0;
-                if (pin) {
-                    memcpy(out_p[m++], p, sizeof(double) * 3);
-                }
-                if (pin != qin) {
-                    const double u = (plane - p[a]) / (q[a] - p[a]);
-                    for (int k = 0; k < 3; k++) out_p[m][k] = p[k] + u * (q[k] - p[k]);
-                    out_p[m][a] = plane;
-                    m++;
-                }
-            }
-            n = m;
+    for (int a = 0; a < 3; a++) {
+        if (tlo[a] < vox->lo[a]) {
+            n = clip_plane((const double(*)[3])poly[cur], n, poly[cur ^ 1], a, vox->lo[a], true);
             cur ^= 1;
+            if (n == 0) return false;
+        }
+        if (thi[a] > vox->hi[a]) {
+            n = clip_plane((const double(*)[3])poly[cur], n, poly[cur ^ 1], a, vox->hi[a], false);
+            cur ^= 1;
+            if (n == 0) return false;
         }
     }
-    if (n == 0) return false;
     for (int a = 0; a < 3; a++) {
         double lo = poly[cur][0][a], hi = lo;
         for (int i = 1; i < n; i++) {
@@ -421,35 +445,55 @@ static bool find_split(const ctx *c, const lists *L, const box *b, split *best)
         if (!(area > 0.0) || !(area < INFINITY)) continue;
         const double inv_area = 1.0 / area;
         const double ct = c->c_t, ci = c->c_i, keep = c->keep_empty;
+        /* With a = SA(V)/2, the halves of the child areas are
+         *   A_L(p) = cross + (p - lo) sum,  A_R(p) = 2 cross + (hi - lo) sum - A_L(p),
+         * and C(p) = C_T + K (A_L N_L + A_R N_R) with K = C_I / a. The sweep compares the raw
+         * r = A_L N_L + A_R N_R with the threshold (best - C_T) / K and only computes costs for
+         * the rare candidates that beat it, or that need the bonus or the planar choice. */
+        const double K = ci * 2.0 * inv_area, both = 2.0 * cross + (hi - lo) * sum;
+        double limit = (best->cost - ct) / K;
         const event *e = L->ev[k];
         const uint32_t n = L->n[k];
-        uint32_t nl = 0, nr = L->tris;
-        uint32_t i = 0;
-        while (i < n) {
-            const uint32_t key = ev_key(e[i]);
-            uint32_t cnt[3] = {0, 0, 0};
-            while (i < n && ev_key(e[i]) == key) cnt[ev_type(e[i++])]++;
-            const uint32_t np = cnt[EV_PLANAR];
-            nr -= np + cnt[EV_END];
-            const double p = key_float(key);
-            const double pl = 2.0 * (cross + (p - lo) * sum) * inv_area;
-            const double pr = 2.0 * (cross + (hi - p) * sum) * inv_area;
-            /* planar triangles on the left, then on the right (W&H sec. 4.2) */
-            for (int side = 0; side < 2; side++) {
-                if (side == 1 && np == 0) break;
-                const uint32_t cl = side == 0 ? nl + np : nl, cr = side == 0 ? nr : nr + np;
-                double cost = ct + ci * (pl * cl + pr * cr);
-                /* the bonus only rewards cutting off empty space of non-zero width */
-                if ((cl == 0 && p > lo) || (cr == 0 && p < hi)) cost *= keep;
+        /* Branch-free form of the sweep (W&H alg. 2): running counts of start, end and planar
+         * events so far, and of starts and planars before the current position's group (s0, p0).
+         * At the last event of a group, N_L = s0 + p0, N_P = planar - p0, N_R = N - end - planar
+         * (ties are ordered end < planar < start). Evaluating at every event and keeping only
+         * group ends is cheaper than the mispredicted inner loop over a group. */
+        uint32_t cnt[3] = {0, 0, 0}, s0 = 0, p0 = 0;
+        const uint32_t total = L->tris;
+        uint32_t key = n ? ev_key(e[0]) : 0;
+        for (uint32_t i = 0; i < n; i++) {
+            const uint32_t next_key = i + 1 < n ? ev_key(e[i + 1]) : key + 1;
+            cnt[ev_type(e[i])]++;
+            const uint32_t nl = s0 + p0, np = cnt[EV_PLANAR] - p0, nr = total - cnt[EV_END] - cnt[EV_PLANAR];
+            const bool last = next_key != key;
+            const double pos = key_float(key);
+            const double al = cross + (pos - lo) * sum, ar = both - al;
+            const bool special = np != 0 || nl == 0 || nr == 0;
+            const double r = al * nl + ar * nr;
+            if (KDRT__UNLIKELY(last && (special || r < limit))) {
+                /* planar triangles on the left, then on the right (W&H sec. 4.2); the bonus
+                 * only rewards cutting off empty space of non-zero width */
+                const uint32_t nl_p = nl + np, nr_p = nr + np;
+                double cost_l = ct + K * (al * nl_p + ar * nr);
+                double cost_r = ct + K * (al * nl + ar * nr_p);
+                if ((nl_p == 0 && pos > lo) || (nr == 0 && pos < hi)) cost_l *= keep;
+                if ((nl == 0 && pos > lo) || (nr_p == 0 && pos < hi)) cost_r *= keep;
+                const bool right = cost_r < cost_l;
+                const double cost = right ? cost_r : cost_l;
                 if (cost < best->cost) {
                     best->cost = cost;
                     best->axis = k;
                     best->key = key;
-                    best->planar_left = side == 0;
+                    best->planar_left = !right;
                     found = true;
+                    limit = (cost - ct) / K;
                 }
             }
-            nl += cnt[EV_START] + np;
+            /* the next group starts after this event when the key changes */
+            s0 = last ? cnt[EV_START] : s0;
+            p0 = last ? cnt[EV_PLANAR] : p0;
+            key = next_key;
         }
     }
     return found;
@@ -1140,8 +1184,48 @@ static double box_area(const float lo[3], const float hi[3])
     return 2.0 * (dx * dy + dy * dz + dz * dx);
 }
 
-/* Walks the arrays alone, so it serves loaded trees too; tolerates (skips) out-of-range
- * indices. The SAH cost uses the tree's own cost constants, without the empty bonus:
+typedef struct stats_walk {
+    const kdrt_tree *tree;
+    double c_t, c_i, inv_root;
+    double depth_sum, tri_sum, sah;
+    uint64_t visited;
+    kdrt_tree_stats *st;
+} stats_walk;
+
+/* Depth first; the voxel is narrowed in place and restored. Depth is capped at 128 and
+ * out-of-range children are skipped, so a malformed loaded tree cannot crash or loop. */
+static void stats_node(stats_walk *w, uint32_t index, float lo[3], float hi[3], uint32_t depth)
+{
+    const kdrt_tree *t = w->tree;
+    if (w->visited++ >= t->node_count) return;
+    const kdrt__node *n = &t->nodes[index];
+    kdrt_tree_stats *st = w->st;
+    const double rel = w->inv_root > 0 ? box_area(lo, hi) * w->inv_root : 1.0;
+    st->node_count++;
+    if (kdrt__node_is_leaf(n)) {
+        const uint32_t count = n->word.prim_count;
+        st->leaf_count++;
+        if (count == 0) st->empty_leaf_count++;
+        else w->tri_sum += count;
+        w->depth_sum += depth;
+        if (depth > st->max_depth) st->max_depth = depth;
+        w->sah += w->c_i * count * rel;
+        return;
+    }
+    w->sah += w->c_t * rel;
+    const uint32_t child = kdrt__node_index(n), axis = kdrt__node_axis(n);
+    if ((uint64_t)child + 1 >= t->node_count || depth >= 128) return;
+    const float keep_hi = hi[axis], keep_lo = lo[axis];
+    hi[axis] = n->word.split;
+    stats_node(w, child, lo, hi, depth + 1);
+    hi[axis] = keep_hi;
+    lo[axis] = n->word.split;
+    stats_node(w, child + 1, lo, hi, depth + 1);
+    lo[axis] = keep_lo;
+}
+
+/* Walks the arrays alone, so it serves loaded trees too (the SAH cost uses tree->options'
+ * cost constants, which the loader must fill). The SAH cost, without the empty bonus:
  *   sum_inner C_T SA(V)/SA(root) + sum_leaves C_I N SA(V)/SA(root). */
 void kdrt__tree_compute_stats(kdrt_tree *tree)
 {
@@ -1152,54 +1236,20 @@ void kdrt__tree_compute_stats(kdrt_tree *tree)
                (uint64_t)tree->leaf_ref_count * sizeof(uint32_t) +
                (uint64_t)tree->triangle_count * sizeof(kdrt__tri);
     st.triangle_refs = tree->leaf_ref_count;
-    if (tree->node_count == 0 || !tree->nodes) {
-        tree->stats = st;
-        return;
+    if (tree->node_count > 0 && tree->nodes) {
+        float lo[3], hi[3];
+        memcpy(lo, tree->bounds_min, sizeof lo);
+        memcpy(hi, tree->bounds_max, sizeof hi);
+        const double root_area = box_area(lo, hi);
+        stats_walk w = {tree, tree->options.cost_traversal, tree->options.cost_intersect,
+                        root_area > 0 && root_area < INFINITY ? 1.0 / root_area : 0.0,
+                        0.0, 0.0, 0.0, 0, &st};
+        stats_node(&w, 0, lo, hi, 0);
+        const uint64_t full = st.leaf_count - st.empty_leaf_count;
+        st.average_leaf_depth = st.leaf_count ? w.depth_sum / (double)st.leaf_count : 0.0;
+        st.average_leaf_triangles = full ? w.tri_sum / (double)full : 0.0;
+        st.sah_cost = w.sah;
     }
-    typedef struct item {
-        uint32_t node, depth;
-        box b;
-    } item;
-    item stack[2 * 66];
-    size_t top = 0;
-    const double c_t = tree->options.cost_traversal, c_i = tree->options.cost_intersect;
-    box rb;
-    for (int a = 0; a < 3; a++) {
-        rb.lo[a] = tree->bounds_min[a];
-        rb.hi[a] = tree->bounds_max[a];
-    }
-    const double root_area = box_area(rb.lo, rb.hi);
-    const double inv_root = root_area > 0 && root_area < INFINITY ? 1.0 / root_area : 0.0;
-    double depth_sum = 0.0, tri_sum = 0.0, sah = 0.0;
-    stack[top++] = (item){0, 0, rb};
-    while (top > 0 && st.node_count < tree->node_count) {
-        const item it = stack[--top];
-        const kdrt__node *n = &tree->nodes[it.node];
-        st.node_count++;
-        const double rel = inv_root > 0 ? box_area(it.b.lo, it.b.hi) * inv_root : 1.0;
-        if (kdrt__node_is_leaf(n)) {
-            const uint32_t count = n->word.prim_count;
-            st.leaf_count++;
-            if (count == 0) st.empty_leaf_count++;
-            else tri_sum += count;
-            depth_sum += it.depth;
-            if (it.depth > st.max_depth) st.max_depth = it.depth;
-            sah += c_i * count * rel;
-            continue;
-        }
-        sah += c_t * rel;
-        const uint32_t child = kdrt__node_index(n), axis = kdrt__node_axis(n);
-        if ((uint64_t)child + 1 >= tree->node_count || top + 2 > sizeof stack / sizeof stack[0]) continue;
-        item l = {child, it.depth + 1, it.b}, r = {child + 1, it.depth + 1, it.b};
-        l.b.hi[axis] = n->word.split;
-        r.b.lo[axis] = n->word.split;
-        stack[top++] = r;
-        stack[top++] = l;
-    }
-    const uint64_t full = st.leaf_count - st.empty_leaf_count;
-    st.average_leaf_depth = st.leaf_count ? depth_sum / (double)st.leaf_count : 0.0;
-    st.average_leaf_triangles = full ? tri_sum / (double)full : 0.0;
-    st.sah_cost = sah;
     tree->stats = st;
 }
 
