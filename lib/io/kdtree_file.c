@@ -323,10 +323,14 @@ static kdrt_status check_header_and_table(const uint8_t *d, size_t size, const c
     }
     if (prev_end != size)
         return FORMAT("%s: %llu bytes after the last section", name, ULL(size - prev_end));
+    return KDRT_OK;
+}
 
-    /* Checksums last among the layout checks: they read every byte. */
+/* R17: every section's checksum, unknown sections included (the table was checked). */
+static kdrt_status check_checksums(const uint8_t *d, const char *name, const kdrt__file_view *v)
+{
     for (uint32_t i = 0; i < v->section_count; i++) {
-        const uint8_t *e = d + table_offset + (uint64_t)i * KDRT__FILE_ENTRY_SIZE;
+        const uint8_t *e = d + KDRT__FILE_HEADER_SIZE + (uint64_t)i * KDRT__FILE_ENTRY_SIZE;
         uint32_t type = rd32(e);
         uint64_t off = rd64(e + 8), sz = rd64(e + 16), cks = rd64(e + 24);
         uint64_t computed_s = XXH3_64bits(d + off, (size_t)sz);
@@ -656,24 +660,55 @@ static kdrt_status check_nodes(const char *name, kdrt__file_view *v)
     return KDRT_OK;
 }
 
-kdrt_status kdrt__file_check(const uint8_t *data, size_t size, const char *name, kdrt__file_view *v)
+static kdrt_status check_content(const char *name, kdrt__file_view *v)
 {
-    memset(v, 0, sizeof *v);
-    v->data = data;
-    v->size = size;
     kdrt_status s;
-    if ((s = check_header_and_table(data, size, name, v))) return s;
     if ((s = check_sizes(name, v))) return s;
     if ((s = check_small_sections(name, v))) return s;
     if ((s = check_geometry(name, v))) return s;
     if ((s = check_materials_lights(name, v))) return s;
     if ((s = check_tri_data(name, v))) return s;
-    if ((s = check_nodes(name, v))) return s;
-    uint64_t h = view_scene_hash(v);
-    if (h != v->scene_hash)
+    return check_nodes(name, v);
+}
+
+/* Files above this size are checked by two threads. */
+#define PARALLEL_CHECK_BYTES ((size_t)8 << 20)
+
+kdrt_status kdrt__file_check(const uint8_t *data, size_t size, const char *name, kdrt__file_view *v)
+{
+    memset(v, 0, sizeof *v);
+    v->data = data;
+    v->size = size;
+    kdrt_status s = check_header_and_table(data, size, name, v);
+    if (s) return s;
+    /* The hashing (section checksums, scene hash) and the content checks read disjoint state and
+     * are both safe on any bytes once the table is checked, so on two cores they run side by
+     * side; the results are then reported in the spec's order (checksums first). The detail
+     * messages are thread-local, hence copied out of the worker threads. */
+    kdrt_status s_hash = KDRT_OK, s_content = KDRT_OK;
+    char msg_hash[512] = "", msg_content[512] = "";
+    uint64_t scene_hash = 0;
+    const bool parallel = size >= PARALLEL_CHECK_BYTES;
+#pragma omp parallel sections num_threads(2) if (parallel)
+    {
+#pragma omp section
+        {
+            s_hash = check_checksums(data, name, v);
+            if (s_hash) snprintf(msg_hash, sizeof msg_hash, "%s", kdrt_last_error());
+            else scene_hash = view_scene_hash(v);
+        }
+#pragma omp section
+        {
+            s_content = check_content(name, v);
+            if (s_content) snprintf(msg_content, sizeof msg_content, "%s", kdrt_last_error());
+        }
+    }
+    if (s_hash) return kdrt__fail(s_hash, "%s", msg_hash);
+    if (s_content) return kdrt__fail(s_content, "%s", msg_content);
+    if (scene_hash != v->scene_hash)
         return kdrt__fail(KDRT_ERR_CHECKSUM,
                           "%s: scene hash mismatch (stored %016llx, computed %016llx)", name,
-                          ULL(v->scene_hash), ULL(h));
+                          ULL(v->scene_hash), ULL(scene_hash));
     return KDRT_OK;
 }
 
