@@ -749,6 +749,154 @@ typedef enum kdrt_image_format {
 KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32_t w, uint32_t h,
                                       kdrt_image_format format);
 
+/* ------------------------------------------------------------------------------------------ */
+/* Progressive render jobs                                                                     */
+/* ------------------------------------------------------------------------------------------ */
+
+/* A job renders frames asynchronously on its own pool of pthreads, progressively (after the
+ * original design, thesis sec. 2.3-2.4): it first traces a coarse grid, every grid_spacing-th
+ * pixel in x and y (plus the last column and row, so every pixel lies inside a cell of traced
+ * pixels), timing each traced pixel into a cost buffer, interpolates all other pixels from the
+ * traced ones and reports that image; then it halves the spacing, tracing only the pixels new
+ * to the finer grid (never one already traced), and reports the interpolated image again, down
+ * to spacing 1, where every pixel has been traced exactly once. With aa_mode KDRT_AA_ADAPTIVE a
+ * final adaptive-supersampling pass follows (the levels preview with centre rays). The last
+ * image of a frame is bit-identical to kdrt_render() with the same render options.
+ *
+ * Interpolation (KDRT_INTERP_BILINEAR, the default): a pixel at (x, y) inside the grid cell with
+ * traced corners c00 (x0, y0), c10 (x1, y0), c01 (x0, y1), c11 (x1, y1) gets, with
+ * fx = (x - x0) / (x1 - x0) and fy = (y - y0) / (y1 - y0),
+ *     (1-fx)(1-fy) c00 + fx (1-fy) c10 + (1-fx) fy c01 + fx fy c11.
+ * KDRT_INTERP_THESIS uses the original design's weights instead (eq. 2.4.9): with wx = 1 - fx,
+ * wy = 1 - fy, W00 = sqrt(wx^2 + wy^2), W10 = sqrt(fx^2 + wy^2), W01 = sqrt(wx^2 + fy^2),
+ * W11 = sqrt(fx^2 + fy^2), normalised to sum 1. Those do not reproduce a traced pixel at its own
+ * position (weight 0.41 there), so images are blurrier and jump at traced pixels; bilinear has a
+ * lower error at every level (tests/bench/bench_progressive.c measures both).
+ *
+ * Load balancing: each level's rows are split into threads * pieces_per_thread pieces of equal
+ * predicted time, the prediction being the cost buffer of the previous level interpolated to the
+ * new pixels (the first level assumes a uniform cost); worker threads take pieces in order.
+ * The per-level ratio of the busiest thread's tracing time to the mean is reported.
+ *
+ * Callback: after each level, from one of the job's worker threads (always the same one, never
+ * two calls at once, never the caller's thread). progress->rgb is a read-only view of the image,
+ * valid only during the call; kdrt_job_copy_image() copies it. The callback may call
+ * kdrt_job_cancel(), kdrt_job_copy_image() and kdrt_job_get_stats() on its job, and must not
+ * call kdrt_job_wait(), kdrt_job_restart() or kdrt_job_destroy() on it (they return
+ * KDRT_ERR_INVALID_STATE there). Returning nonzero cancels the frame.
+ *
+ * Threads and state: the functions below may be called from any thread, but not concurrently on
+ * the same job. The job retains the tree and copies camera and options. Scene lights and
+ * materials are read when a frame starts and while it runs: change them only while the job is
+ * idle (after kdrt_job_cancel() and kdrt_job_wait()), then kdrt_job_restart(). */
+
+/** Interpolation of untraced pixels between the traced pixels of a level. */
+typedef enum kdrt_interpolation {
+    KDRT_INTERP_BILINEAR = 0, /**< product weights (1-fx)(1-fy) ..., exact at traced pixels */
+    KDRT_INTERP_THESIS = 1    /**< the original design's Euclidean weights (eq. 2.4.9) */
+} kdrt_interpolation;
+
+/** Options of a render job. Initialise with kdrt_job_options_init(). */
+typedef struct kdrt_job_options {
+    kdrt_render_options render; /**< shading and AA; render.threads = worker threads (0 = cores) */
+    uint32_t grid_spacing;      /**< first level's spacing, a power of two in [1, 1024], default
+                                     32; 1 renders the frame in one level (not progressive) */
+    int32_t interpolation;      /**< kdrt_interpolation, default KDRT_INTERP_BILINEAR */
+    uint32_t pieces_per_thread; /**< pieces per worker thread and level, 1..64, default 1 */
+    uint32_t reserved;          /**< must be 0 */
+} kdrt_job_options;
+
+/** Fill o with the defaults listed above (render options as kdrt_render_options_init()).
+ *  @since 0.1 */
+KDRT_API void kdrt_job_options_init(kdrt_job_options *o);
+
+/** What the callback is told after each level. */
+typedef struct kdrt_job_progress {
+    uint32_t frame;          /**< 1 for the first frame, +1 per kdrt_job_restart() */
+    uint32_t level;          /**< 0 for the coarsest grid, +1 per level */
+    uint32_t spacing;        /**< grid spacing of the level; 1: every pixel traced; 0: the
+                                  adaptive supersampling pass */
+    int32_t final;           /**< nonzero: the frame's full-quality image (its last report) */
+    uint32_t width, height;
+    uint64_t pixels_traced;  /**< distinct pixels traced so far in this frame */
+    uint64_t rays;           /**< all rays traced so far in this frame */
+    double seconds;          /**< since the frame started (kdrt_job_start / kdrt_job_restart) */
+    double balance;          /**< this level: busiest thread's tracing time / mean (1 = even) */
+    const float *rgb;        /**< width*height*3 linear RGB; borrowed, valid during the call */
+} kdrt_job_progress;
+
+/** Called after each level; return nonzero to cancel the frame. See "Callback" above. */
+typedef int (*kdrt_job_fn)(void *user, const kdrt_job_progress *progress);
+
+#define KDRT_JOB_MAX_LEVELS 16
+
+/** One level of a frame (or its adaptive pass, spacing 0). */
+typedef struct kdrt_job_level {
+    uint32_t spacing;
+    uint32_t reserved;
+    uint64_t pixels;         /**< pixels traced in this level */
+    double seconds;          /**< time from the frame's start until this level's image was ready */
+    double busy_max;         /**< tracing seconds of the busiest worker thread in this level */
+    double busy_mean;        /**< mean over the worker threads */
+    double predicted;        /**< total tracing seconds predicted from the cost buffer (0 when
+                                  there was no prediction: the first level) */
+} kdrt_job_level;
+
+/** Statistics of a job's current or last frame. */
+typedef struct kdrt_job_stats {
+    uint32_t frame;
+    uint32_t level_count;    /**< levels finished so far (entries of levels[]) */
+    int32_t threads;         /**< worker threads of the job */
+    int32_t status;          /**< KDRT_OK: finished; KDRT_ERR_CANCELLED; KDRT_ERR_INVALID_STATE:
+                                  still running */
+    uint64_t pixels_traced;
+    kdrt_render_stats render; /**< ray counts and seconds of the frame so far */
+    kdrt_job_level levels[KDRT_JOB_MAX_LEVELS];
+} kdrt_job_stats;
+
+/** Start rendering tree's scene through camera asynchronously and return at once.
+ *  @param options   NULL for defaults; copied
+ *  @param callback  may be NULL (then use kdrt_job_wait() and kdrt_job_copy_image())
+ *  @param out       receives the job; set to NULL on failure
+ *  @return KDRT_ERR_INVALID_ARGUMENT (NULL tree/camera/out, bad options), KDRT_ERR_OUT_OF_MEMORY,
+ *          KDRT_ERR_INTERNAL (a thread could not be created). @since 0.1 */
+KDRT_API kdrt_status kdrt_job_start(kdrt_tree *tree, const kdrt_camera *camera,
+                                    const kdrt_job_options *options, kdrt_job_fn callback,
+                                    void *user, kdrt_job **out);
+
+/** Start a new frame: cancels the current frame, waits until its work has stopped (one pixel's
+ *  time per thread), and starts again with a copy of camera and options (either may be NULL to
+ *  keep the previous one; the image size may change, the thread count stays the one given to
+ *  kdrt_job_start()). Scene lights and materials are read again. Errors: KDRT_ERR_INVALID_ARGUMENT (then the job stays idle), KDRT_ERR_INVALID_STATE
+ *  (called from the job's callback), KDRT_ERR_OUT_OF_MEMORY. @since 0.1 */
+KDRT_API kdrt_status kdrt_job_restart(kdrt_job *job, const kdrt_camera *camera,
+                                      const kdrt_job_options *options);
+
+/** Ask the current frame to stop; returns at once (kdrt_job_wait() waits for it). No further
+ *  callbacks are made for the frame. NULL is ignored. Thread-safe, callable from the callback.
+ *  @since 0.1 */
+KDRT_API void kdrt_job_cancel(kdrt_job *job);
+
+/** Block until the current frame has finished or stopped after a cancel. Returns KDRT_OK when
+ *  the frame was rendered completely, KDRT_ERR_CANCELLED when it was cancelled,
+ *  KDRT_ERR_INVALID_STATE from the job's callback, KDRT_ERR_INVALID_ARGUMENT for NULL. @since 0.1 */
+KDRT_API kdrt_status kdrt_job_wait(kdrt_job *job);
+
+/** Copy the most recently reported image (width*height*3 floats into rgb_out, caller owned) and
+ *  its size (either pointer may be NULL). Allowed while the job is idle and from the callback.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT, KDRT_ERR_INVALID_STATE (running and not called from the
+ *  callback, or no image reported yet). @since 0.1 */
+KDRT_API kdrt_status kdrt_job_copy_image(const kdrt_job *job, float *rgb_out, uint32_t *width,
+                                         uint32_t *height);
+
+/** Fill *stats for the current or last frame. Allowed while the job is idle and from the
+ *  callback. Errors: KDRT_ERR_INVALID_ARGUMENT, KDRT_ERR_INVALID_STATE. @since 0.1 */
+KDRT_API kdrt_status kdrt_job_get_stats(const kdrt_job *job, kdrt_job_stats *stats);
+
+/** Cancel, wait, stop the worker threads and free the job; releases the tree. NULL is ignored.
+ *  Must not be called from the job's callback. @since 0.1 */
+KDRT_API void kdrt_job_destroy(kdrt_job *job);
+
 #ifdef __cplusplus
 }
 #endif

@@ -7,6 +7,7 @@ foreach f : [
     'api/tree.c',
     'api/query.c',
     'api/render.c',
+    'api/job.c',
     'camera/camera.c',
     'core/status.c',
     'core/util.c',
@@ -21,6 +22,7 @@ foreach f : [
     'render/sample.c',
     'render/frame.c',
     'render/image.c',
+    'render/progressive.c',
     'scene/scene.c',
   ]
   if fs.exists(f)

@@ -1,0 +1,552 @@
+/* api/job.c - progressive render jobs on a pool of pthreads (kdrt.h, "Progressive render jobs").
+ *
+ * The thesis ran one scheduler thread, one worker per grid level and a canvas thread, signalling
+ * with one condition variable (sec. 2.3, fig. 27-29). Here a fixed pool of T workers runs every
+ * phase of a frame together (trace a level, interpolate it, ..., see render/progressive.h),
+ * taking pieces of the phase's rows from a shared counter, and meets at a barrier after each
+ * phase. The last thread to arrive at a barrier does the serial step while the others are held:
+ * it decides for all of them whether the frame goes on (the cancel flag is read there once, so
+ * every thread takes the same path through the barriers and none can be left waiting), plans
+ * the next phase's pieces from the cost buffer and prepares the report. Worker 0 then calls the
+ * callback while the others already trace the next level: a report's image is never written by
+ * the phase that follows it (levels trace into the canvas, interpolation writes the image), and
+ * worker 0 reaches the next barrier only after its callback returned.
+ *
+ * Frames: kdrt_job_restart() raises the cancel flag, waits (on done_cv) until every worker has
+ * left the frame (active == 0), installs the new camera and bumps the generation; workers wait
+ * on work_cv for a generation they have not run. All shared state is read and written under
+ * one mutex except the cancel flag (atomic) and the frame buffers, which the barriers order.
+ * Only pthreads are used here and in the per-pixel functions called (no OpenMP), so
+ * ThreadSanitizer sees every synchronisation. */
+#include "kdtree/kdtree.h"
+#include "kdtree/traverse.h"
+#include "render/progressive.h"
+
+#include <pthread.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define CHECK_ARG(cond, ...) \
+    do { if (!(cond)) return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, __VA_ARGS__); } while (0)
+
+typedef struct worker {
+    struct kdrt_job *job;
+    pthread_t thread;
+    int index;
+    /* Written by the worker during a phase, read in the serial step of the barrier. */
+    kdrt__counters counters;
+    double busy;
+    char pad[64];
+} worker;
+
+struct kdrt_job {
+    pthread_mutex_t mu;
+    pthread_cond_t work_cv, done_cv, barrier_cv;
+    int thread_count;
+    int threads_started;
+    worker *workers;
+
+    kdrt_tree *tree;
+    kdrt_job_fn callback;
+    void *user;
+    kdrt_job_options opt;
+    kdrt_camera camera;
+    kdrt__render_ctx ctx;
+    bool ctx_ready;
+    kdrt__prog_frame frame;
+
+    /* Frame control (mu). */
+    uint64_t generation;
+    bool shutdown;
+    int active;              /* workers that have not yet left the current frame */
+    bool completed;          /* the current frame ran all its phases */
+    kdrt_status status;      /* of the last finished frame */
+    int32_t cancel;          /* atomic: the current frame should stop */
+    double t_start;
+
+    /* Phases and the barrier (mu). */
+    kdrt__phase phases[KDRT__MAX_PHASES];
+    uint32_t phase_count;
+    uint32_t phase;          /* the phase being worked on */
+    uint32_t next_piece;     /* atomic */
+    int barrier_count;
+    uint64_t barrier_generation;
+    bool barrier_stop;
+
+    /* Reports: prepared in the serial step, delivered by worker 0. */
+    bool report_pending;
+    kdrt_job_progress report;
+    const float *last_image; /* image of the last delivered report, NULL before any */
+    uint32_t level;          /* levels finished in this frame */
+    kdrt_job_stats stats;
+};
+
+/* The job whose callback is running on this thread (so that wait/restart/destroy from the
+ * callback are refused instead of deadlocking). */
+static __thread const kdrt_job *in_callback;
+
+static bool tree_intersect(const void *ctx, const kdrt_ray *ray, kdrt_hit *hit)
+{
+    return kdrt__intersect((const kdrt_tree *)ctx, ray, hit) != 0;
+}
+
+static bool tree_occluded(const void *ctx, const kdrt_ray *ray)
+{
+    return kdrt__occluded((const kdrt_tree *)ctx, ray) != 0;
+}
+
+void kdrt_job_options_init(kdrt_job_options *o)
+{
+    if (!o) return;
+    memset(o, 0, sizeof *o);
+    kdrt_render_options_init(&o->render);
+    o->grid_spacing = 32;
+    o->interpolation = KDRT_INTERP_BILINEAR;
+    o->pieces_per_thread = 1;
+}
+
+/* The same limits as kdrt_render() checks (api/render.c keeps its checker static). */
+static kdrt_status check_options(const char *fn, const kdrt_job_options *j)
+{
+    const kdrt_render_options *o = &j->render;
+    CHECK_ARG(o->max_depth <= 64, "%s: max_depth %u > 64", fn, o->max_depth);
+    CHECK_ARG(isfinite(o->min_contribution) && o->min_contribution >= 0.0f,
+              "%s: min_contribution must be finite and >= 0", fn);
+    CHECK_ARG(kdrt__v3_finite(o->background) && kdrt__v3_finite(o->ambient),
+              "%s: background and ambient must be finite", fn);
+    CHECK_ARG(o->area_light_samples >= 1 && o->area_light_samples <= 4096,
+              "%s: area_light_samples %u not in [1, 4096]", fn, o->area_light_samples);
+    CHECK_ARG(o->aa_mode >= KDRT_AA_OFF && o->aa_mode <= KDRT_AA_UNIFORM, "%s: unknown aa_mode %d", fn,
+              (int)o->aa_mode);
+    CHECK_ARG(isfinite(o->aa_threshold) && o->aa_threshold >= 0.0f, "%s: aa_threshold must be >= 0", fn);
+    CHECK_ARG(o->aa_max_depth <= 8, "%s: aa_max_depth %u > 8", fn, o->aa_max_depth);
+    CHECK_ARG(o->aa_grid >= 1 && o->aa_grid <= 64, "%s: aa_grid %u not in [1, 64]", fn, o->aa_grid);
+    CHECK_ARG(o->threads >= 0, "%s: threads %d < 0 (0 = all cores)", fn, (int)o->threads);
+    CHECK_ARG(o->schedule >= KDRT_SCHEDULE_STATIC && o->schedule <= KDRT_SCHEDULE_GUIDED,
+              "%s: unknown schedule %d", fn, (int)o->schedule);
+    CHECK_ARG(o->tile_size >= 1 && o->tile_size <= 1024, "%s: tile_size %u not in [1, 1024]", fn,
+              o->tile_size);
+    CHECK_ARG(o->reserved == 0, "%s: render.reserved must be 0", fn);
+    CHECK_ARG(j->grid_spacing >= 1 && j->grid_spacing <= 1024 &&
+                  (j->grid_spacing & (j->grid_spacing - 1)) == 0,
+              "%s: grid_spacing %u is not a power of two in [1, 1024]", fn, j->grid_spacing);
+    CHECK_ARG(j->interpolation == KDRT_INTERP_BILINEAR || j->interpolation == KDRT_INTERP_THESIS,
+              "%s: unknown interpolation %d", fn, (int)j->interpolation);
+    CHECK_ARG(j->pieces_per_thread >= 1 && j->pieces_per_thread <= 64,
+              "%s: pieces_per_thread %u not in [1, 64]", fn, j->pieces_per_thread);
+    CHECK_ARG(j->reserved == 0, "%s: reserved must be 0", fn);
+    return KDRT_OK;
+}
+
+static uint32_t pieces(const kdrt_job *job)
+{
+    return (uint32_t)job->thread_count * job->opt.pieces_per_thread;
+}
+
+/* ---- the serial step, run by the last thread at a barrier (mu held, others blocked) ---- */
+
+static void serial_step(kdrt_job *job)
+{
+    const kdrt__phase *p = &job->phases[job->phase];
+    kdrt__prog_frame *f = &job->frame;
+    kdrt_job_stats *st = &job->stats;
+    double now = kdrt__now() - job->t_start;
+
+    kdrt__counters sum;
+    memset(&sum, 0, sizeof sum);
+    double busy_max = 0.0, busy_sum = 0.0;
+    for (int i = 0; i < job->thread_count; i++) {
+        const worker *w = &job->workers[i];
+        sum.primary += w->counters.primary;
+        sum.supersample += w->counters.supersample;
+        sum.shadow += w->counters.shadow;
+        sum.reflection += w->counters.reflection;
+        sum.refraction += w->counters.refraction;
+        sum.pixels_supersampled += w->counters.pixels_supersampled;
+        busy_max = w->busy > busy_max ? w->busy : busy_max;
+        busy_sum += w->busy;
+        job->workers[i].busy = 0.0;
+    }
+    uint64_t rays = sum.primary + sum.supersample + sum.shadow + sum.reflection + sum.refraction;
+    kdrt_render_stats *rs = &st->render;
+    rs->primary_rays = sum.primary;
+    rs->supersample_rays = sum.supersample;
+    rs->shadow_rays = sum.shadow;
+    rs->reflection_rays = sum.reflection;
+    rs->refraction_rays = sum.refraction;
+    rs->pixels_supersampled = sum.pixels_supersampled;
+    rs->seconds = now;
+    rs->mrays_per_second = now > 0.0 ? (double)rays / now * 1e-6 : 0.0;
+
+    /* A level's record covers its tracing phases (TRACE; CORNERS + ADAPTIVE for the AA pass) and
+     * is closed when its image is ready. */
+    if (p->kind == KDRT__PHASE_TRACE || p->kind == KDRT__PHASE_CORNERS || p->kind == KDRT__PHASE_ADAPTIVE) {
+        if (job->level < KDRT_JOB_MAX_LEVELS) {
+            kdrt_job_level *l = &st->levels[job->level];
+            if (p->kind != KDRT__PHASE_ADAPTIVE) {
+                memset(l, 0, sizeof *l);
+                l->spacing = p->spacing;
+            }
+            uint64_t before = st->pixels_traced;
+            uint64_t traced = 0;
+            if (p->kind == KDRT__PHASE_TRACE) {
+                for (uint32_t y = 0; y < f->h; y++) traced += f->row_traced[y];
+                st->pixels_traced = traced;
+                l->pixels = traced - before;
+            }
+            l->busy_max += busy_max;
+            l->busy_mean += busy_sum / job->thread_count;
+            l->predicted += p->kind == KDRT__PHASE_TRACE && !p->first ? f->predicted_total : 0.0;
+        }
+    }
+    const float *view = kdrt__prog_view(f, p);
+    if (view) {
+        kdrt_job_level *l = &st->levels[job->level < KDRT_JOB_MAX_LEVELS ? job->level : KDRT_JOB_MAX_LEVELS - 1];
+        l->seconds = now;
+        kdrt_job_progress *r = &job->report;
+        r->frame = st->frame;
+        r->level = job->level;
+        r->spacing = p->kind == KDRT__PHASE_ADAPTIVE ? 0 : p->spacing;
+        r->final = job->phase + 1 == job->phase_count;
+        r->width = f->w;
+        r->height = f->h;
+        r->pixels_traced = st->pixels_traced;
+        r->rays = rays;
+        r->seconds = now;
+        r->balance = l->busy_mean > 0.0 ? l->busy_max / l->busy_mean : 1.0;
+        r->rgb = view;
+        job->report_pending = true;
+        job->level++;
+        st->level_count = job->level < KDRT_JOB_MAX_LEVELS ? job->level : KDRT_JOB_MAX_LEVELS;
+    }
+    if (job->phase + 1 < job->phase_count) {
+        job->phase++;
+        kdrt__prog_plan(f, &job->phases[job->phase], pieces(job));
+        __atomic_store_n(&job->next_piece, 0, __ATOMIC_RELAXED);
+    }
+}
+
+/* Returns true when the frame must stop (the same answer for every thread). */
+static bool barrier(kdrt_job *job)
+{
+    pthread_mutex_lock(&job->mu);
+    uint64_t gen = job->barrier_generation;
+    if (++job->barrier_count == job->thread_count) {
+        job->barrier_count = 0;
+        job->barrier_stop = __atomic_load_n(&job->cancel, __ATOMIC_ACQUIRE) != 0;
+        if (!job->barrier_stop) serial_step(job);
+        job->barrier_generation++;
+        pthread_cond_broadcast(&job->barrier_cv);
+    } else {
+        while (gen == job->barrier_generation) pthread_cond_wait(&job->barrier_cv, &job->mu);
+    }
+    bool stop = job->barrier_stop;
+    pthread_mutex_unlock(&job->mu);
+    return stop;
+}
+
+static void deliver_report(kdrt_job *job)
+{
+    job->report_pending = false;
+    job->last_image = job->report.rgb;
+    if (!job->callback) return;
+    in_callback = job;
+    int r = job->callback(job->user, &job->report);
+    in_callback = NULL;
+    if (r != 0) __atomic_store_n(&job->cancel, 1, __ATOMIC_RELEASE);
+}
+
+static void run_frame(kdrt_job *job, worker *w)
+{
+    for (;;) {
+        /* job->phase and the plan were written in the last serial step, before the barrier
+         * released us, and do not change until every thread is at the next barrier. */
+        const kdrt__phase *p = &job->phases[job->phase];
+        bool last = job->phase + 1 == job->phase_count;
+        if (w->index == 0 && job->report_pending) deliver_report(job);
+        kdrt__prog_frame *f = &job->frame;
+        double t0 = kdrt__now();
+        for (;;) {
+            uint32_t k = __atomic_fetch_add(&job->next_piece, 1, __ATOMIC_RELAXED);
+            if (k >= f->piece_n) break;
+            bool ok = true;
+            for (uint32_t i = f->piece_start[k]; ok && i < f->piece_start[k + 1]; i++)
+                ok = kdrt__prog_row(&job->ctx, f, p, f->rows[i], &job->cancel, &w->counters);
+            if (!ok) break;
+        }
+        w->busy += kdrt__now() - t0;
+        if (barrier(job)) return;
+        if (last) break;
+    }
+    /* The final report; then the frame has run to its end. */
+    if (w->index == 0) {
+        if (job->report_pending) deliver_report(job);
+        pthread_mutex_lock(&job->mu);
+        job->completed = true;
+        pthread_mutex_unlock(&job->mu);
+    }
+}
+
+static void *worker_main(void *arg)
+{
+    worker *w = arg;
+    kdrt_job *job = w->job;
+    uint64_t seen = 0;
+    pthread_mutex_lock(&job->mu);
+    for (;;) {
+        while (!job->shutdown && job->generation == seen) pthread_cond_wait(&job->work_cv, &job->mu);
+        if (job->shutdown) break;
+        seen = job->generation;
+        pthread_mutex_unlock(&job->mu);
+        run_frame(job, w);
+        pthread_mutex_lock(&job->mu);
+        if (--job->active == 0) {
+            job->status = job->completed ? KDRT_OK : KDRT_ERR_CANCELLED;
+            job->stats.status = job->status;
+            pthread_cond_broadcast(&job->done_cv);
+        }
+    }
+    pthread_mutex_unlock(&job->mu);
+    return NULL;
+}
+
+/* Wait until no worker is in a frame (mu held). */
+static void wait_idle(kdrt_job *job)
+{
+    while (job->active > 0) pthread_cond_wait(&job->done_cv, &job->mu);
+}
+
+/* Set up and launch a frame; the job is idle and mu held. On failure the job stays idle with
+ * status set to the error. */
+static kdrt_status launch(kdrt_job *job)
+{
+    if (job->ctx_ready) kdrt__render_ctx_free(&job->ctx);
+    job->ctx_ready = false;
+    memset(&job->ctx, 0, sizeof job->ctx);
+    job->ctx.scene = job->tree->scene;
+    job->ctx.accel.ctx = job->tree;
+    job->ctx.accel.intersect = tree_intersect;
+    job->ctx.accel.occluded = tree_occluded;
+    job->ctx.camera = job->camera;
+    job->ctx.opt = job->opt.render;
+    kdrt_status s = kdrt__render_ctx_init(&job->ctx);
+    bool adaptive = job->opt.render.aa_mode == KDRT_AA_ADAPTIVE;
+    if (s == KDRT_OK) {
+        job->ctx_ready = true;
+        job->frame.interpolation = job->opt.interpolation;
+        s = kdrt__prog_frame_reset(&job->frame, job->camera.width, job->camera.height, pieces(job),
+                                   adaptive);
+    }
+    job->last_image = NULL;
+    uint32_t frame = job->stats.frame + 1;
+    memset(&job->stats, 0, sizeof job->stats);
+    job->stats.frame = frame;
+    job->stats.threads = job->thread_count;
+    if (s != KDRT_OK) {
+        job->status = s;
+        job->stats.status = s;
+        return s;
+    }
+    job->stats.status = KDRT_ERR_INVALID_STATE;
+    job->phase_count = kdrt__prog_phases(job->opt.grid_spacing, adaptive, job->phases);
+    job->phase = 0;
+    job->level = 0;
+    job->report_pending = false;
+    job->completed = false;
+    job->barrier_count = 0;
+    for (int i = 0; i < job->thread_count; i++) {
+        memset(&job->workers[i].counters, 0, sizeof job->workers[i].counters);
+        job->workers[i].busy = 0.0;
+    }
+    kdrt__prog_plan(&job->frame, &job->phases[0], pieces(job));
+    __atomic_store_n(&job->next_piece, 0, __ATOMIC_RELAXED);
+    __atomic_store_n(&job->cancel, 0, __ATOMIC_RELAXED);
+    job->t_start = kdrt__now();
+    job->active = job->thread_count;
+    job->generation++;
+    pthread_cond_broadcast(&job->work_cv);
+    return KDRT_OK;
+}
+
+static void stop_threads(kdrt_job *job)
+{
+    pthread_mutex_lock(&job->mu);
+    __atomic_store_n(&job->cancel, 1, __ATOMIC_RELEASE);
+    wait_idle(job);
+    job->shutdown = true;
+    pthread_cond_broadcast(&job->work_cv);
+    pthread_mutex_unlock(&job->mu);
+    for (int i = 0; i < job->threads_started; i++) pthread_join(job->workers[i].thread, NULL);
+}
+
+static void job_free(kdrt_job *job)
+{
+    if (job->ctx_ready) kdrt__render_ctx_free(&job->ctx);
+    kdrt__prog_frame_free(&job->frame);
+    pthread_cond_destroy(&job->barrier_cv);
+    pthread_cond_destroy(&job->done_cv);
+    pthread_cond_destroy(&job->work_cv);
+    pthread_mutex_destroy(&job->mu);
+    kdrt_tree_release(job->tree);
+    kdrt__aligned_free(job->workers);
+    free(job);
+}
+
+kdrt_status kdrt_job_start(kdrt_tree *tree, const kdrt_camera *camera, const kdrt_job_options *options,
+                           kdrt_job_fn callback, void *user, kdrt_job **out)
+{
+    CHECK_ARG(out, "kdrt_job_start: out is NULL");
+    *out = NULL;
+    CHECK_ARG(tree && camera, "kdrt_job_start: %s is NULL", !tree ? "tree" : "camera");
+    kdrt_job_options defaults;
+    if (!options) {
+        kdrt_job_options_init(&defaults);
+        options = &defaults;
+    }
+    kdrt_status s = check_options("kdrt_job_start", options);
+    if (s != KDRT_OK) return s;
+
+    kdrt_job *job = calloc(1, sizeof *job);
+    if (!job) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kdrt_job_start: out of memory");
+    job->thread_count = kdrt__resolve_threads(options->render.threads);
+    job->workers = kdrt__aligned_alloc((size_t)job->thread_count * sizeof *job->workers);
+    if (!job->workers) {
+        free(job);
+        return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kdrt_job_start: out of memory");
+    }
+    memset(job->workers, 0, (size_t)job->thread_count * sizeof *job->workers);
+    pthread_mutex_init(&job->mu, NULL);
+    pthread_cond_init(&job->work_cv, NULL);
+    pthread_cond_init(&job->done_cv, NULL);
+    pthread_cond_init(&job->barrier_cv, NULL);
+    kdrt_tree_retain(tree);
+    job->tree = tree;
+    job->callback = callback;
+    job->user = user;
+    job->opt = *options;
+    job->camera = *camera;
+    job->status = KDRT_OK;
+
+    for (int i = 0; i < job->thread_count; i++) {
+        job->workers[i].job = job;
+        job->workers[i].index = i;
+        if (pthread_create(&job->workers[i].thread, NULL, worker_main, &job->workers[i]) != 0) {
+            stop_threads(job);
+            job_free(job);
+            return kdrt__fail(KDRT_ERR_INTERNAL, "kdrt_job_start: cannot create worker thread %d", i);
+        }
+        job->threads_started++;
+    }
+    pthread_mutex_lock(&job->mu);
+    s = launch(job);
+    pthread_mutex_unlock(&job->mu);
+    if (s != KDRT_OK) {
+        stop_threads(job);
+        job_free(job);
+        return s;
+    }
+    *out = job;
+    kdrt__clear_error();
+    return KDRT_OK;
+}
+
+kdrt_status kdrt_job_restart(kdrt_job *job, const kdrt_camera *camera, const kdrt_job_options *options)
+{
+    CHECK_ARG(job, "kdrt_job_restart: job is NULL");
+    if (in_callback == job)
+        return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_restart: called from the job's callback");
+    if (options) {
+        kdrt_status s = check_options("kdrt_job_restart", options);
+        if (s != KDRT_OK) return s;
+    }
+    pthread_mutex_lock(&job->mu);
+    __atomic_store_n(&job->cancel, 1, __ATOMIC_RELEASE);
+    wait_idle(job);
+    if (camera) job->camera = *camera;
+    if (options) {
+        int32_t threads = job->opt.render.threads;
+        job->opt = *options;
+        job->opt.render.threads = threads;
+    }
+    kdrt_status s = launch(job);
+    pthread_mutex_unlock(&job->mu);
+    if (s == KDRT_OK) kdrt__clear_error();
+    return s;
+}
+
+void kdrt_job_cancel(kdrt_job *job)
+{
+    if (job) __atomic_store_n(&job->cancel, 1, __ATOMIC_RELEASE);
+}
+
+kdrt_status kdrt_job_wait(kdrt_job *job)
+{
+    CHECK_ARG(job, "kdrt_job_wait: job is NULL");
+    if (in_callback == job)
+        return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_wait: called from the job's callback");
+    pthread_mutex_lock(&job->mu);
+    wait_idle(job);
+    kdrt_status s = job->status;
+    pthread_mutex_unlock(&job->mu);
+    if (s == KDRT_ERR_CANCELLED) return kdrt__fail(s, "kdrt_job_wait: the frame was cancelled");
+    if (s != KDRT_OK) return kdrt__fail(s, "kdrt_job_wait: the frame could not start");
+    kdrt__clear_error();
+    return KDRT_OK;
+}
+
+/* Idle (no worker in a frame) or inside the job's callback: the buffers are not being written
+ * in a way that races with a reader. The idle test locks, so it also orders the reads after the
+ * workers' writes. */
+static bool readable(const kdrt_job *job)
+{
+    if (in_callback == job) return true;
+    kdrt_job *j = (kdrt_job *)job;
+    pthread_mutex_lock(&j->mu);
+    bool idle = j->active == 0;
+    pthread_mutex_unlock(&j->mu);
+    return idle;
+}
+
+kdrt_status kdrt_job_copy_image(const kdrt_job *job, float *rgb_out, uint32_t *width, uint32_t *height)
+{
+    CHECK_ARG(job && rgb_out, "kdrt_job_copy_image: %s is NULL", !job ? "job" : "rgb_out");
+    if (!readable(job))
+        return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: the job is running");
+    const float *img = in_callback == job ? job->report.rgb : job->last_image;
+    if (!img) return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: no image reported yet");
+    memcpy(rgb_out, img, (size_t)job->frame.w * job->frame.h * 3 * sizeof(float));
+    if (width) *width = job->frame.w;
+    if (height) *height = job->frame.h;
+    kdrt__clear_error();
+    return KDRT_OK;
+}
+
+kdrt_status kdrt_job_get_stats(const kdrt_job *job, kdrt_job_stats *stats)
+{
+    CHECK_ARG(job && stats, "kdrt_job_get_stats: %s is NULL", !job ? "job" : "stats");
+    if (!readable(job))
+        return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_get_stats: the job is running");
+    *stats = job->stats;
+    kdrt__clear_error();
+    return KDRT_OK;
+}
+
+void kdrt_job_destroy(kdrt_job *job)
+{
+    if (!job || in_callback == job) return;
+    stop_threads(job);
+    job_free(job);
+}
+
+const uint8_t *kdrt__job_traced(const kdrt_job *job, uint32_t *w, uint32_t *h)
+{
+    if (!readable(job)) return NULL;
+    if (w) *w = job->frame.w;
+    if (h) *h = job->frame.h;
+    return job->frame.traced;
+}
+
+const float *kdrt__job_cost(const kdrt_job *job)
+{
+    return readable(job) ? job->frame.cost : NULL;
+}

@@ -1,0 +1,341 @@
+/* progressive.c - the rows of a progressive frame: tracing a grid level into the canvas and the
+ * cost buffer, interpolating the full image from it, the adaptive supersampling pass, and the
+ * planning of each phase's pieces (see progressive.h for the grid). Pixels are shaded only by
+ * the renderer's own per-pixel functions (kdrt__sample_pixel, kdrt__trace_camera,
+ * kdrt__sample_adaptive), so a finished frame is bit-identical to kdrt_render(). */
+#include "render/progressive.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+static bool on_grid(uint32_t v, uint32_t n, uint32_t s)
+{
+    return v % s == 0 || v == n - 1;
+}
+
+kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, uint32_t pieces,
+                                   bool adaptive)
+{
+    size_t n = (size_t)w * h;
+    if (n > f->capacity || !f->canvas) {
+        free(f->canvas); free(f->image); free(f->cost); free(f->traced);
+        f->canvas = kdrt__malloc_array(n, 3 * sizeof(float));
+        f->image = kdrt__malloc_array(n, 3 * sizeof(float));
+        f->cost = kdrt__malloc_array(n, sizeof(float));
+        f->traced = kdrt__malloc_array(n, 1);
+        f->capacity = f->canvas && f->image && f->cost && f->traced ? n : 0;
+        if (!f->capacity)
+            return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
+    }
+    /* Per-row and per-column buffers: cheap, always reallocated to the exact size. */
+    free(f->row_cost); free(f->row_traced); free(f->rows); free(f->pred);
+    free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start);
+    f->row_cost = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_cost);
+    f->row_traced = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_traced);
+    f->rows = kdrt__malloc_array((size_t)h + 1, sizeof *f->rows);
+    f->pred = kdrt__malloc_array((size_t)h + 1, sizeof *f->pred);
+    f->ix0 = kdrt__malloc_array(w, sizeof *f->ix0);
+    f->ix1 = kdrt__malloc_array(w, sizeof *f->ix1);
+    f->fx = kdrt__malloc_array(w, sizeof *f->fx);
+    f->piece_start = kdrt__malloc_array((size_t)pieces + 1, sizeof *f->piece_start);
+    f->piece_capacity = pieces;
+    if (!f->row_cost || !f->row_traced || !f->rows || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
+        !f->piece_start)
+        return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
+    if (adaptive) {
+        size_t nc = ((size_t)w + 1) * ((size_t)h + 1);
+        if (nc > f->aa_capacity || !f->corners) {
+            free(f->corners);
+            free(f->aa);
+            f->corners = kdrt__malloc_array(nc, 3 * sizeof(float));
+            f->aa = kdrt__malloc_array(nc, 3 * sizeof(float));   /* nc >= n */
+            f->aa_capacity = f->corners && f->aa ? nc : 0;
+            if (!f->aa_capacity)
+                return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for %ux%u AA buffers", w, h);
+        }
+    }
+    f->w = w;
+    f->h = h;
+    memset(f->traced, 0, n);
+    f->row_n = 0;
+    f->piece_n = 0;
+    return KDRT_OK;
+}
+
+void kdrt__prog_frame_free(kdrt__prog_frame *f)
+{
+    free(f->canvas); free(f->image); free(f->cost); free(f->traced);
+    free(f->row_cost); free(f->row_traced); free(f->corners); free(f->aa);
+    free(f->rows); free(f->pred); free(f->piece_start);
+    free(f->ix0); free(f->ix1); free(f->fx);
+    memset(f, 0, sizeof *f);
+}
+
+uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, kdrt__phase *out)
+{
+    uint32_t n = 0;
+    for (uint32_t s = s0; s >= 1; s /= 2) {
+        kdrt__phase t = {KDRT__PHASE_TRACE, s, s == s0};
+        out[n++] = t;
+        if (s > 1) {
+            kdrt__phase i = {KDRT__PHASE_INTERP, s, false};
+            out[n++] = i;
+        }
+    }
+    if (adaptive) {
+        kdrt__phase c = {KDRT__PHASE_CORNERS, 0, false}, a = {KDRT__PHASE_ADAPTIVE, 0, false};
+        out[n++] = c;
+        out[n++] = a;
+    }
+    return n;
+}
+
+/* New pixels of row y at level s, and whether the row already holds traced pixels (it is a row
+ * of the previous, twice as coarse level). */
+static uint32_t new_in_row(uint32_t w, uint32_t h, uint32_t s, bool first, uint32_t y, bool *old_row)
+{
+    *old_row = !first && on_grid(y, h, 2 * s);
+    if (*old_row) {
+        /* odd multiples of s below w, except w - 1, which every level already has */
+        uint32_t n = w > s ? (w - 1 - s) / (2 * s) + 1 : 0;
+        if (n && (w - 1) % (2 * s) == s) n--;
+        return n;
+    }
+    return (w - 1) / s + 1 + ((w - 1) % s != 0);
+}
+
+/* Mean traced cost per pixel of row y (0 when none traced). */
+static double row_mean(const kdrt__prog_frame *f, uint32_t y)
+{
+    return f->row_traced[y] ? f->row_cost[y] / f->row_traced[y] : 0.0;
+}
+
+static void split(kdrt__prog_frame *f, uint32_t pieces)
+{
+    double total = 0.0;
+    for (uint32_t i = 0; i < f->row_n; i++) total += f->pred[i];
+    if (pieces < 1) pieces = 1;
+    if (pieces > f->piece_capacity) pieces = f->piece_capacity;
+    f->piece_n = pieces;
+    f->predicted_total = total;
+    /* Piece k ends where the running predicted time first reaches (k+1)/pieces of the total
+     * (the design's MakeThreads, thesis fig. 27, but on whole rows of the level's own list, so a
+     * piece never starts off the grid: the cause of its appendix E holes is not possible here). */
+    uint32_t k = 0, i = 0;
+    double run = 0.0;
+    f->piece_start[0] = 0;
+    for (k = 1; k < pieces; k++) {
+        double target = total * (double)k / (double)pieces;
+        while (i < f->row_n && run + 0.5 * f->pred[i] < target) run += f->pred[i++];
+        f->piece_start[k] = i;
+    }
+    f->piece_start[pieces] = f->row_n;
+}
+
+void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
+{
+    uint32_t w = f->w, h = f->h;
+    f->row_n = 0;
+    switch (p->kind) {
+    case KDRT__PHASE_TRACE: {
+        uint32_t s = p->spacing;
+        /* Rows of the previous level bracket each row: its predicted cost per pixel is the
+         * cost buffer interpolated linearly between the two bracketing traced rows (bilinear
+         * interpolation of the cost buffer, summed along the row, is this linear interpolation
+         * of the row means up to the row's end points). */
+        for (uint32_t y = 0; y < h; y++) {
+            if (!on_grid(y, h, s)) continue;
+            bool old_row;
+            uint32_t n = new_in_row(w, h, s, p->first, y, &old_row);
+            if (n == 0) continue;
+            double per_pixel = 1.0;
+            if (!p->first) {
+                uint32_t s2 = 2 * s;
+                uint32_t y0 = y / s2 * s2;
+                uint32_t y1 = y0 + s2 < h - 1 ? y0 + s2 : h - 1;
+                if (old_row || y1 == y0) {
+                    per_pixel = row_mean(f, old_row ? y : y0);
+                } else {
+                    double t = (double)(y - y0) / (double)(y1 - y0);
+                    per_pixel = (1.0 - t) * row_mean(f, y0) + t * row_mean(f, y1);
+                }
+            }
+            f->rows[f->row_n] = y;
+            f->pred[f->row_n] = per_pixel * n;
+            f->row_n++;
+        }
+        break;
+    }
+    case KDRT__PHASE_INTERP: {
+        uint32_t s = p->spacing;
+        for (uint32_t x = 0; x < w; x++) {
+            uint32_t x0 = x / s * s;
+            uint32_t x1 = x0 + s < w - 1 ? x0 + s : w - 1;
+            if (x == x0 || x == w - 1) x0 = x1 = x;
+            f->ix0[x] = x0;
+            f->ix1[x] = x1;
+            f->fx[x] = x1 > x0 ? (float)(x - x0) / (float)(x1 - x0) : 0.0f;
+        }
+        for (uint32_t y = 0; y < h; y++) {
+            f->rows[f->row_n] = y;
+            f->pred[f->row_n++] = 1.0;
+        }
+        break;
+    }
+    case KDRT__PHASE_CORNERS:
+    case KDRT__PHASE_ADAPTIVE: {
+        /* A corner row costs about what the pixel row below it cost (one ray each); the
+         * adaptive pass is predicted by the same row costs (edges are where it splits). */
+        uint32_t rows = p->kind == KDRT__PHASE_CORNERS ? h + 1 : h;
+        for (uint32_t y = 0; y < rows; y++) {
+            f->rows[f->row_n] = y;
+            f->pred[f->row_n++] = f->row_cost[y < h ? y : h - 1] + 1e-9;
+        }
+        break;
+    }
+    }
+    split(f, pieces);
+}
+
+static bool cancelled(const int32_t *cancel)
+{
+    return __atomic_load_n(cancel, __ATOMIC_RELAXED) != 0;
+}
+
+static bool trace_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
+                      uint32_t y, const int32_t *cancel, kdrt__counters *counters)
+{
+    uint32_t w = f->w, s = p->spacing;
+    bool old_row = !p->first && on_grid(y, f->h, 2 * s);
+    uint32_t step = old_row ? 2 * s : s;
+    bool last_col = !old_row && (w - 1) % s != 0;
+    double row = 0.0, t = kdrt__now();
+    uint32_t n = 0;
+    for (uint32_t x = old_row ? s : 0;; x += step) {
+        if (x >= w) {
+            if (!last_col) break;
+            x = w - 1;            /* the extra last column of a new row */
+            last_col = false;
+            step = w;             /* and nothing after it */
+        } else if (old_row && x == w - 1) {
+            break;                /* traced at a coarser level */
+        }
+        if (cancelled(cancel)) return false;
+        size_t i = (size_t)y * w + x;
+        /* The adaptive mode's levels preview with one centre ray (its own pass comes last);
+         * the other modes shade each pixel exactly as kdrt_render() does. */
+        if (ctx->opt.aa_mode == KDRT_AA_ADAPTIVE) {
+            counters->primary++;
+            kdrt__trace_camera(ctx, (float)x + 0.5f, (float)y + 0.5f, f->canvas + 3 * i, counters);
+        } else {
+            kdrt__sample_pixel(ctx, x, y, f->canvas + 3 * i, counters);
+        }
+        double t1 = kdrt__now();
+        f->cost[i] = (float)(t1 - t);
+        row += t1 - t;
+        t = t1;
+        f->traced[i]++;
+        n++;
+    }
+    f->row_cost[y] += row;
+    f->row_traced[y] += n;
+    return true;
+}
+
+/* The original design's weights (thesis eq. 2.4.7-2.4.9): wx = 1 - fx, wy = 1 - fy, each
+ * corner's weight is the Euclidean length of its two linear weights,
+ *     W_tl = sqrt(wx^2 + wy^2),        W_tr = sqrt((1-wx)^2 + wy^2),
+ *     W_bl = sqrt(wx^2 + (1-wy)^2),    W_br = sqrt((1-wx)^2 + (1-wy)^2),
+ * normalised to sum 1. They are largest at the nearest corner and 0 at the opposite one, but do
+ * not reproduce a corner at that corner (there W_tl = sqrt 2 / (2 + sqrt 2) = 0.41), so traced
+ * pixels keep their traced value and their neighbours jump. Kept for the benchmark's comparison;
+ * the default is the bilinear product below. */
+static void thesis_weights(float fx, float fy, float w[4])
+{
+    float wx = 1.0f - fx, wy = 1.0f - fy;
+    w[0] = sqrtf(wx * wx + wy * wy);
+    w[1] = sqrtf(fx * fx + wy * wy);
+    w[2] = sqrtf(wx * wx + fy * fy);
+    w[3] = sqrtf(fx * fx + fy * fy);
+    float inv = 1.0f / (w[0] + w[1] + w[2] + w[3]);
+    for (int k = 0; k < 4; k++) w[k] *= inv;
+}
+
+static void interp_row(kdrt__prog_frame *f, uint32_t s, uint32_t y)
+{
+    uint32_t w = f->w, h = f->h;
+    uint32_t y0 = y / s * s, y1 = y0 + s < h - 1 ? y0 + s : h - 1;
+    if (y == y0 || y == h - 1) y0 = y1 = y;
+    float fy = y1 > y0 ? (float)(y - y0) / (float)(y1 - y0) : 0.0f;
+    const float *r0 = f->canvas + 3 * (size_t)y0 * w, *r1 = f->canvas + 3 * (size_t)y1 * w;
+    float *out = f->image + 3 * (size_t)y * w;
+    bool thesis = f->interpolation == KDRT_INTERP_THESIS;
+    for (uint32_t x = 0; x < w; x++) {
+        const float *a = r0 + 3 * f->ix0[x], *b = r0 + 3 * f->ix1[x];
+        const float *c = r1 + 3 * f->ix0[x], *d = r1 + 3 * f->ix1[x];
+        float fx = f->fx[x];
+        float *o = out + 3 * x;
+        if (fx == 0.0f && fy == 0.0f) {
+            o[0] = a[0]; o[1] = a[1]; o[2] = a[2];   /* a traced pixel */
+        } else if (thesis) {
+            float wt[4];
+            thesis_weights(fx, fy, wt);
+            for (int k = 0; k < 3; k++) o[k] = wt[0] * a[k] + wt[1] * b[k] + wt[2] * c[k] + wt[3] * d[k];
+        } else {
+            /* Bilinear: weights (1-fx)(1-fy), fx(1-fy), (1-fx)fy, fx fy on the four surrounding
+             * traced pixels, evaluated as two lerps along x and one along y. Exact at traced
+             * pixels and continuous across cells, so refining never makes a pixel jump. */
+            for (int k = 0; k < 3; k++) {
+                float top = a[k] + fx * (b[k] - a[k]);
+                float bottom = c[k] + fx * (d[k] - c[k]);
+                o[k] = top + fy * (bottom - top);
+            }
+        }
+    }
+}
+
+bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
+                    uint32_t y, const int32_t *cancel, kdrt__counters *counters)
+{
+    uint32_t w = f->w;
+    switch (p->kind) {
+    case KDRT__PHASE_TRACE: return trace_row(ctx, f, p, y, cancel, counters);
+    case KDRT__PHASE_INTERP:
+        if (cancelled(cancel)) return false;
+        interp_row(f, p->spacing, y);
+        return true;
+    case KDRT__PHASE_CORNERS: {
+        /* The same corner rays as kdrt_render()'s adaptive pass 1 (frame.c). */
+        float *row = f->corners + 3 * (size_t)y * (w + 1);
+        for (uint32_t x = 0; x <= w; x++) {
+            if (cancelled(cancel)) return false;
+            counters->primary++;
+            kdrt__trace_camera(ctx, (float)x, (float)y, row + 3 * x, counters);
+        }
+        return true;
+    }
+    case KDRT__PHASE_ADAPTIVE: {
+        size_t cw = (size_t)w + 1;
+        const float *c = f->corners;
+        for (uint32_t x = 0; x < w; x++) {
+            if (cancelled(cancel)) return false;
+            size_t ci = (size_t)y * cw + x;
+            kdrt__sample_adaptive(ctx, x, y, c + 3 * ci, c + 3 * (ci + 1), c + 3 * (ci + cw),
+                                  c + 3 * (ci + cw + 1), f->aa + 3 * ((size_t)y * w + x), counters);
+        }
+        return true;
+    }
+    }
+    return true;
+}
+
+const float *kdrt__prog_view(const kdrt__prog_frame *f, const kdrt__phase *p)
+{
+    switch (p->kind) {
+    case KDRT__PHASE_TRACE: return p->spacing == 1 ? f->canvas : NULL;
+    case KDRT__PHASE_INTERP: return f->image;
+    case KDRT__PHASE_ADAPTIVE: return f->aa;
+    default: return NULL;
+    }
+}

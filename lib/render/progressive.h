@@ -1,0 +1,92 @@
+/* progressive.h - the progressive frame of a render job (kdrt_job): grid levels, the cost
+ * buffer, interpolation and the split of each level's rows into pieces of equal predicted time
+ * (after the original design, thesis sec. 2.3-2.4 and 4.2). The threads live in api/job.c; these
+ * functions are what one thread does with one row, plus the serial planning between phases.
+ *
+ * Grid of level s (s a power of two): the columns X_s = {x : x % s == 0} u {w - 1} and the rows
+ * Y_s = {y : y % s == 0} u {h - 1}; its pixels are X_s x Y_s. The last column and row are added
+ * so that every pixel lies inside a cell of traced pixels (the thesis left the right and bottom
+ * edge strips uninterpolated). X_s contains X_2s, so level s traces only X_s x Y_s minus
+ * X_2s x Y_2s: in a row of Y_2s the odd multiples of s (except w - 1), in the other rows all of
+ * X_s. Every pixel is thus traced exactly once per frame, at the coarsest level containing it. */
+#ifndef KDRT_PROGRESSIVE_H
+#define KDRT_PROGRESSIVE_H
+
+#include "render/render.h"
+
+typedef enum kdrt__phase_kind {
+    KDRT__PHASE_TRACE = 0,    /* trace the new pixels of a level */
+    KDRT__PHASE_INTERP = 1,   /* interpolate the full image from the level's grid */
+    KDRT__PHASE_CORNERS = 2,  /* adaptive AA: colours at the (w+1) x (h+1) pixel corners */
+    KDRT__PHASE_ADAPTIVE = 3  /* adaptive AA: per-pixel supersampling from its corners */
+} kdrt__phase_kind;
+
+typedef struct kdrt__phase {
+    kdrt__phase_kind kind;
+    uint32_t spacing;         /* TRACE/INTERP: the level's grid spacing */
+    bool first;               /* TRACE: the coarsest level (nothing traced before) */
+} kdrt__phase;
+
+#define KDRT__MAX_PHASES 40
+
+typedef struct kdrt__prog_frame {
+    uint32_t w, h;
+    size_t capacity;          /* pixels the buffers below hold */
+    float *canvas;            /* w*h*3 traced colours (only traced pixels are meaningful) */
+    float *image;             /* w*h*3 the interpolated image of the last interpolated level */
+    float *cost;              /* w*h seconds each traced pixel took: the cost buffer */
+    uint8_t *traced;          /* w*h times each pixel was traced this frame (for tests) */
+    double *row_cost;         /* h: sum of cost over the traced pixels of row y */
+    uint32_t *row_traced;     /* h: traced pixels in row y */
+    float *corners;           /* (w+1)*(h+1)*3, adaptive AA only */
+    float *aa;                /* w*h*3, adaptive AA only */
+    size_t aa_capacity;
+
+    /* Plan of the current phase: rows[0..row_n) in increasing order, split into pieces
+     * rows[piece_start[k] .. piece_start[k+1]) of about equal predicted time. */
+    uint32_t *rows;           /* h + 1 */
+    uint32_t row_n;
+    double *pred;             /* h + 1 predicted seconds per row (scratch) */
+    uint32_t *piece_start;    /* pieces + 1 */
+    uint32_t piece_n, piece_capacity;
+    double predicted_total;   /* sum of pred over the phase, seconds (0 when unknown) */
+
+    /* Interpolation tables of the current INTERP phase, per column: the neighbouring grid
+     * columns x0 <= x <= x1 and fx = (x - x0) / (x1 - x0) (0 when x is a grid column). */
+    uint32_t *ix0, *ix1;      /* w */
+    float *fx;                /* w */
+    int32_t interpolation;    /* kdrt_interpolation */
+} kdrt__prog_frame;
+
+/* Make the buffers hold a w x h frame (adaptive: with corner and AA buffers). Contents are
+ * undefined afterwards except traced, row_cost and row_traced, which are zeroed. */
+kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, uint32_t pieces,
+                                   bool adaptive);
+void kdrt__prog_frame_free(kdrt__prog_frame *f);
+
+/* The phases of a frame whose first grid spacing is s0: TRACE/INTERP per level down to
+ * spacing 1 (no INTERP at spacing 1: every pixel is traced), then CORNERS and ADAPTIVE when
+ * adaptive. Returns the number written to out (at most KDRT__MAX_PHASES). */
+uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, kdrt__phase *out);
+
+/* Plan phase p into f->rows / f->piece_start with `pieces` pieces. TRACE pieces have equal
+ * predicted time from the cost buffer of the previous level (uniform cost per pixel for the
+ * first level); INTERP pieces equal row counts. */
+void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces);
+
+/* Do phase p for image row (or corner row) y. Returns false when *cancel became nonzero
+ * during the row (the row is then partly done; the frame is being abandoned). */
+bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
+                    uint32_t y, const int32_t *cancel, kdrt__counters *counters);
+
+/* The image a finished phase leaves for display: image after INTERP, canvas after the TRACE
+ * of spacing 1, aa after ADAPTIVE; NULL for phases that leave none. */
+const float *kdrt__prog_view(const kdrt__prog_frame *f, const kdrt__phase *p);
+
+/* Test hook (internal API): f->traced of a job's last frame, w*h counts, valid while the job is
+ * idle. Declared here, defined in api/job.c. */
+const uint8_t *kdrt__job_traced(const kdrt_job *job, uint32_t *w, uint32_t *h);
+/* Test hook: the cost buffer of the last frame (seconds per pixel), valid while idle. */
+const float *kdrt__job_cost(const kdrt_job *job);
+
+#endif
