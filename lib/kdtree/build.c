@@ -429,74 +429,102 @@ typedef struct split {
     double cost;
 } split;
 
-static bool find_split(const ctx *c, const lists *L, const box *b, split *best)
+/* The best plane on axis k that beats best->cost (set by the caller to the leaf cost). Each
+ * axis is swept on its own, so the result does not depend on whether the axes run in parallel. */
+static bool sweep_axis(const ctx *c, const lists *L, const box *b, uint32_t k, split *best)
 {
-    const double n_tris = (double)L->tris;
-    const double leaf_cost = c->c_i * n_tris;
     bool found = false;
-    best->cost = leaf_cost;
-    for (uint32_t k = 0; k < 3; k++) {
-        const double lo = b->lo[k], hi = b->hi[k];
-        if (!(hi > lo)) continue; /* flat on this axis: no plane separates anything */
-        const uint32_t a1 = (k + 1) % 3, a2 = (k + 2) % 3;
-        const double d1 = (double)b->hi[a1] - b->lo[a1], d2 = (double)b->hi[a2] - b->lo[a2];
-        const double cross = d1 * d2, sum = d1 + d2;
-        const double area = 2.0 * (cross + (hi - lo) * sum);
-        if (!(area > 0.0) || !(area < INFINITY)) continue;
-        const double inv_area = 1.0 / area;
-        const double ct = c->c_t, ci = c->c_i, keep = c->keep_empty;
-        /* With a = SA(V)/2, the halves of the child areas are
-         *   A_L(p) = cross + (p - lo) sum,  A_R(p) = 2 cross + (hi - lo) sum - A_L(p),
-         * and C(p) = C_T + K (A_L N_L + A_R N_R) with K = C_I / a. The sweep compares the raw
-         * r = A_L N_L + A_R N_R with the threshold (best - C_T) / K and only computes costs for
-         * the rare candidates that beat it, or that need the bonus or the planar choice. */
-        const double K = ci * 2.0 * inv_area, both = 2.0 * cross + (hi - lo) * sum;
-        double limit = (best->cost - ct) / K;
-        const event *e = L->ev[k];
-        const uint32_t n = L->n[k];
-        /* Branch-free form of the sweep (W&H alg. 2): running counts of start, end and planar
-         * events so far, and of starts and planars before the current position's group (s0, p0).
-         * At the last event of a group, N_L = s0 + p0, N_P = planar - p0, N_R = N - end - planar
-         * (ties are ordered end < planar < start). Evaluating at every event and keeping only
-         * group ends is cheaper than the mispredicted inner loop over a group. */
-        uint32_t cnt[3] = {0, 0, 0}, s0 = 0, p0 = 0;
-        const uint32_t total = L->tris;
-        uint32_t key = n ? ev_key(e[0]) : 0;
-        for (uint32_t i = 0; i < n; i++) {
-            const uint32_t next_key = i + 1 < n ? ev_key(e[i + 1]) : key + 1;
-            cnt[ev_type(e[i])]++;
-            const uint32_t nl = s0 + p0, np = cnt[EV_PLANAR] - p0, nr = total - cnt[EV_END] - cnt[EV_PLANAR];
-            const bool last = next_key != key;
-            const double pos = key_float(key);
-            const double al = cross + (pos - lo) * sum, ar = both - al;
-            const bool special = np != 0 || nl == 0 || nr == 0;
-            const double r = al * nl + ar * nr;
-            if (KDRT__UNLIKELY(last && (special || r < limit))) {
-                /* planar triangles on the left, then on the right (W&H sec. 4.2); the bonus
-                 * only rewards cutting off empty space of non-zero width */
-                const uint32_t nl_p = nl + np, nr_p = nr + np;
-                double cost_l = ct + K * (al * nl_p + ar * nr);
-                double cost_r = ct + K * (al * nl + ar * nr_p);
-                if ((nl_p == 0 && pos > lo) || (nr == 0 && pos < hi)) cost_l *= keep;
-                if ((nl == 0 && pos > lo) || (nr_p == 0 && pos < hi)) cost_r *= keep;
-                const bool right = cost_r < cost_l;
-                const double cost = right ? cost_r : cost_l;
-                if (cost < best->cost) {
-                    best->cost = cost;
-                    best->axis = k;
-                    best->key = key;
-                    best->planar_left = !right;
-                    found = true;
-                    limit = (cost - ct) / K;
-                }
+    const double lo = b->lo[k], hi = b->hi[k];
+    if (!(hi > lo)) return false; /* flat on this axis: no plane separates anything */
+    const uint32_t a1 = (k + 1) % 3, a2 = (k + 2) % 3;
+    const double d1 = (double)b->hi[a1] - b->lo[a1], d2 = (double)b->hi[a2] - b->lo[a2];
+    const double cross = d1 * d2, sum = d1 + d2;
+    const double area = 2.0 * (cross + (hi - lo) * sum);
+    if (!(area > 0.0) || !(area < INFINITY)) return false;
+    const double inv_area = 1.0 / area;
+    const double ct = c->c_t, ci = c->c_i, keep = c->keep_empty;
+    /* With a = SA(V)/2, the halves of the child areas are
+     *   A_L(p) = cross + (p - lo) sum,  A_R(p) = 2 cross + (hi - lo) sum - A_L(p),
+     * and C(p) = C_T + K (A_L N_L + A_R N_R) with K = C_I / a. The sweep compares the raw
+     * r = A_L N_L + A_R N_R with the threshold (best - C_T) / K and only computes costs for
+     * the rare candidates that beat it, or that need the bonus or the planar choice. */
+    const double K = ci * 2.0 * inv_area, both = 2.0 * cross + (hi - lo) * sum;
+    double limit = (best->cost - ct) / K;
+    const event *e = L->ev[k];
+    const uint32_t n = L->n[k];
+    /* Branch-free form of the sweep (W&H alg. 2): running counts of start, end and planar
+     * events so far, and of starts and planars before the current position's group (s0, p0).
+     * At the last event of a group, N_L = s0 + p0, N_P = planar - p0, N_R = N - end - planar
+     * (ties are ordered end < planar < start). Evaluating at every event and keeping only
+     * group ends is cheaper than the mispredicted inner loop over a group. */
+    uint32_t cnt[3] = {0, 0, 0}, s0 = 0, p0 = 0;
+    const uint32_t total = L->tris;
+    uint32_t key = n ? ev_key(e[0]) : 0;
+    for (uint32_t i = 0; i < n; i++) {
+        const uint32_t next_key = i + 1 < n ? ev_key(e[i + 1]) : key + 1;
+        cnt[ev_type(e[i])]++;
+        const uint32_t nl = s0 + p0, np = cnt[EV_PLANAR] - p0, nr = total - cnt[EV_END] - cnt[EV_PLANAR];
+        const bool last = next_key != key;
+        const double pos = key_float(key);
+        const double al = cross + (pos - lo) * sum, ar = both - al;
+        const bool special = np != 0 || nl == 0 || nr == 0;
+        const double r = al * nl + ar * nr;
+        if (KDRT__UNLIKELY(last && (special || r < limit))) {
+            /* planar triangles on the left, then on the right (W&H sec. 4.2); the bonus
+             * only rewards cutting off empty space of non-zero width */
+            const uint32_t nl_p = nl + np, nr_p = nr + np;
+            double cost_l = ct + K * (al * nl_p + ar * nr);
+            double cost_r = ct + K * (al * nl + ar * nr_p);
+            if ((nl_p == 0 && pos > lo) || (nr == 0 && pos < hi)) cost_l *= keep;
+            if ((nl == 0 && pos > lo) || (nr_p == 0 && pos < hi)) cost_r *= keep;
+            const bool right = cost_r < cost_l;
+            const double cost = right ? cost_r : cost_l;
+            if (cost < best->cost) {
+                best->cost = cost;
+                best->axis = k;
+                best->key = key;
+                best->planar_left = !right;
+                found = true;
+                limit = (cost - ct) / K;
             }
-            /* the next group starts after this event when the key changes */
-            s0 = last ? cnt[EV_START] : s0;
-            p0 = last ? cnt[EV_PLANAR] : p0;
-            key = next_key;
         }
+        /* the next group starts after this event when the key changes */
+        s0 = last ? cnt[EV_START] : s0;
+        p0 = last ? cnt[EV_PLANAR] : p0;
+        key = next_key;
     }
     return found;
+}
+
+/* Axes in order, ties to the lower axis. Big nodes sweep their three axes as parallel tasks. */
+static bool find_split(const ctx *c, const lists *L, const box *b, bool parallel, split *best)
+{
+    split per[3];
+    bool found[3];
+    const double leaf_cost = c->c_i * (double)L->tris;
+    for (uint32_t k = 0; k < 3; k++) per[k].cost = leaf_cost;
+    if (parallel) {
+        for (uint32_t k = 0; k < 3; k++) {
+#ifdef _OPENMP
+#  pragma omp task default(none) shared(per, found) firstprivate(c, L, b, k)
+#endif
+            found[k] = sweep_axis(c, L, b, k, &per[k]);
+        }
+#ifdef _OPENMP
+#  pragma omp taskwait
+#endif
+    } else {
+        for (uint32_t k = 0; k < 3; k++) found[k] = sweep_axis(c, L, b, k, &per[k]);
+    }
+    best->cost = leaf_cost;
+    bool any = false;
+    for (uint32_t k = 0; k < 3; k++) {
+        if (found[k] && per[k].cost < best->cost) {
+            *best = per[k];
+            any = true;
+        }
+    }
+    return any;
 }
 
 /* ------------------------------------------------------------------------------------------ */
@@ -697,10 +725,13 @@ static kdrt_status make_leaf(const ctx *c, segment *g, const lists *L, kdrt__nod
     const size_t first = g->ref_count;
     if (!kdrt__grow((void **)&g->refs, &g->ref_cap, first + L->tris, sizeof *g->refs))
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory for leaf lists");
-    uint32_t *w = g->refs + first;
-    const event *e = L->ev[0];
-    for (uint32_t i = 0, n = L->n[0]; i < n; i++)
-        if (ev_type(e[i]) != EV_END) *w++ = c->scene_index[ev_tri(e[i])];
+    /* An empty leaf may come before any list was allocated: no NULL + 0 arithmetic (C99 6.5.6). */
+    if (L->tris) {
+        uint32_t *w = g->refs + first;
+        const event *e = L->ev[0];
+        for (uint32_t i = 0, n = L->n[0]; i < n; i++)
+            if (ev_type(e[i]) != EV_END) *w++ = c->scene_index[ev_tri(e[i])];
+    }
     g->ref_count = first + L->tris;
     if (first > KDRT__NODE_MAX_INDEX)
         return kdrt__fail(KDRT_ERR_LIMIT, "kd-tree build: more than 2^30 leaf references");
@@ -718,7 +749,7 @@ static kdrt_status build_serial(ctx *c, scratch *s, segment *g, const lists *L, 
 {
     if (stopped(c)) return KDRT_ERR_CANCELLED;
     split sp;
-    if (!want_split(c, L, depth) || !find_split(c, L, b, &sp)) {
+    if (!want_split(c, L, depth) || !find_split(c, L, b, false, &sp)) {
         kdrt_status st = make_leaf(c, g, L, out);
         progress_add(c, pending, share);
         return st;
@@ -761,6 +792,8 @@ static kdrt_status build_serial(ctx *c, scratch *s, segment *g, const lists *L, 
 /* Nodes at least this big, down to this depth, hand their children to OpenMP tasks. */
 #define TASK_MIN_TRIS 4096u
 #define TASK_MAX_DEPTH 16u
+/* Nodes at least this big sweep their three axes in parallel. */
+#define PARALLEL_SWEEP_TRIS 65536u
 
 typedef struct pnode {
     bool inner;
@@ -798,7 +831,8 @@ static kdrt_status build_task(ctx *c, lists *L, const box *b, uint32_t depth, do
     scratch *s = my_scratch(c);
     split sp;
     const bool splits = want_split(c, L, depth);
-    if (!splits || L->tris < TASK_MIN_TRIS || depth >= TASK_MAX_DEPTH || !find_split(c, L, b, &sp)) {
+    if (!splits || L->tris < TASK_MIN_TRIS || depth >= TASK_MAX_DEPTH ||
+        !find_split(c, L, b, L->tris >= PARALLEL_SWEEP_TRIS, &sp)) {
         /* a serial subtree; when it is a leaf, build_serial repeats the (failing) search, which
          * costs one sweep of a node that is rarely this big */
         double pending = 0.0;
@@ -841,9 +875,15 @@ static void emit(const pnode *p, kdrt__node *nodes, uint32_t *refs, size_t slot,
 {
     if (p->inner) {
         nodes[slot] = kdrt__make_inner(p->axis, p->split, (uint32_t)block);
+#ifdef _OPENMP
+#  pragma omp task default(none) firstprivate(p, nodes, refs, block, ref)
+#endif
         emit(p->child[0], nodes, refs, block, block + 2, ref);
         emit(p->child[1], nodes, refs, block + 1, block + 2 + p->child[0]->block_nodes,
              ref + p->child[0]->refs);
+#ifdef _OPENMP
+#  pragma omp taskwait
+#endif
         return;
     }
     const segment *g = &p->seg;
@@ -930,6 +970,8 @@ static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L)
     return KDRT_OK;
 }
 
+static void compute_stats(kdrt_tree *tree, int32_t threads_requested);
+
 static uint32_t spread_bits10(uint32_t x)
 {
     x &= 0x3ffu;
@@ -959,7 +1001,11 @@ static kdrt_status morton_order(const ctx *c, uint32_t *tris, box *tb, uint32_t 
         const double ext = (double)root->hi[a] - root->lo[a];
         scale[a] = ext > 0 ? 1023.0 / ext : 0.0;
     }
-    for (uint32_t i = 0; i < n; i++) {
+#ifdef _OPENMP
+#  pragma omp parallel for num_threads(c->threads) schedule(static)
+#endif
+    for (int64_t ii = 0; ii < (int64_t)n; ii++) {
+        const uint32_t i = (uint32_t)ii;
         uint32_t code = 0;
         for (int a = 0; a < 3; a++) {
             const double mid = 0.5 * ((double)tb[i].lo[a] + tb[i].hi[a]);
@@ -975,7 +1021,11 @@ static kdrt_status morton_order(const ctx *c, uint32_t *tris, box *tb, uint32_t 
         tb[i] = tmp_box[j];
         keys[n + i] = tris[j];
     }
-    for (uint32_t i = 0; i < n; i++) {
+#ifdef _OPENMP
+#  pragma omp parallel for num_threads(c->threads) schedule(static)
+#endif
+    for (int64_t ii = 0; ii < (int64_t)n; ii++) {
+        const uint32_t i = (uint32_t)ii;
         tris[i] = (uint32_t)keys[n + i];
         const float *v[3];
         tri_verts(c, tris[i], v);
@@ -1052,10 +1102,17 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
         st = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory");
         goto done;
     }
+    /* the usability test in parallel (tris[t] = 1 or 0), then an in-place compaction */
+    const int64_t scene_tris = c.scene_tris;
+#ifdef _OPENMP
+#  pragma omp parallel for num_threads(c.threads) schedule(static) default(none) shared(c, tris, tb, scene_tris)
+#endif
+    for (int64_t t = 0; t < scene_tris; t++) tris[t] = tri_usable(&c, (uint32_t)t, &tb[t]);
     uint32_t n = 0;
     box root = {{INFINITY, INFINITY, INFINITY}, {-INFINITY, -INFINITY, -INFINITY}};
     for (uint32_t t = 0; t < c.scene_tris; t++) {
-        if (!tri_usable(&c, t, &tb[n])) continue;
+        if (!tris[t]) continue;
+        tb[n] = tb[t];
         for (int a = 0; a < 3; a++) {
             root.lo[a] = fminf(root.lo[a], tb[n].lo[a]);
             root.hi[a] = fmaxf(root.hi[a], tb[n].hi[a]);
@@ -1092,12 +1149,25 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     tb = NULL;
     if (st != KDRT_OK) goto done;
 
-    kdrt_status st_top = KDRT_OK;
+    /* the triangle records only need the scene: make them while the top levels run */
+    kdrt_status st_top = KDRT_OK, st_tris = KDRT_OK;
+    kdrt__tri *tri_data = NULL;
 #ifdef _OPENMP
-#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top, st_top)
+#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top, st_top, st_tris, tri_data, scene)
 #  pragma omp single
 #endif
-    st_top = build_task(&c, &L, &root, 0, 1.0, &top);
+    {
+#ifdef _OPENMP
+#  pragma omp task default(none) shared(st_tris, tri_data, scene)
+#endif
+        st_tris = kdrt__tris_build(scene, &tri_data);
+        st_top = build_task(&c, &L, &root, 0, 1.0, &top);
+    }
+    tree->tris = tri_data;
+    if (st_tris != KDRT_OK) {
+        st = kdrt__fail(st_tris, "kd-tree build: triangle records: %s", kdrt_status_string(st_tris));
+        goto done;
+    }
     L.owned = NULL; /* freed by build_task */
 
     if (c.failure)
@@ -1123,6 +1193,10 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
         st = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory for the tree arrays");
         goto done;
     }
+#ifdef _OPENMP
+#  pragma omp parallel num_threads(c.threads) default(none) shared(top, nodes, refs)
+#  pragma omp single
+#endif
     emit(top, nodes, refs, 0, 1, 0);
     tree->node_count = (uint32_t)node_count;
     tree->leaf_ref_count = (uint32_t)ref_count;
@@ -1134,10 +1208,6 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     tris = NULL;
     verts = NULL;
 
-    kdrt__tri *tri_data = NULL;
-    st = kdrt__tris_build(scene, &tri_data);
-    if (st != KDRT_OK) goto done;
-    tree->tris = tri_data;
     tree->triangle_count = c.scene_tris;
 
     for (int a = 0; a < 3; a++) {
@@ -1156,7 +1226,7 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
         st = kdrt__fail(KDRT_ERR_CANCELLED, "kd-tree build cancelled by the progress callback");
         goto done;
     }
-    kdrt__tree_compute_stats(tree);
+    compute_stats(tree, c.threads);
     tree->stats.build_seconds = kdrt__now() - t_start;
     *out = tree;
     tree = NULL;
@@ -1184,50 +1254,74 @@ static double box_area(const float lo[3], const float hi[3])
     return 2.0 * (dx * dy + dy * dz + dz * dx);
 }
 
-typedef struct stats_walk {
+/* Partial statistics of a subtree. Sums are combined as own + left + right, a fixed summation
+ * tree, so the result has the same bits however the walk is scheduled. */
+typedef struct stats_part {
+    double sah, depth_sum, tri_sum;
+    uint64_t nodes, leaves, empty;
+    uint32_t max_depth;
+} stats_part;
+
+typedef struct stats_ctx {
     const kdrt_tree *tree;
     double c_t, c_i, inv_root;
-    double depth_sum, tri_sum, sah;
-    uint64_t visited;
-    kdrt_tree_stats *st;
-} stats_walk;
+} stats_ctx;
 
-/* Depth first; the voxel is narrowed in place and restored. Depth is capped at 128 and
- * out-of-range children are skipped, so a malformed loaded tree cannot crash or loop. */
-static void stats_node(stats_walk *w, uint32_t index, float lo[3], float hi[3], uint32_t depth)
+#define STATS_TASK_DEPTH 6u
+
+/* Depth first; children must come after their parent and the depth is capped at 128, so a
+ * malformed loaded tree can neither crash nor loop (offending links are skipped). */
+static stats_part stats_node(const stats_ctx *w, uint32_t index, box vox, uint32_t depth)
 {
-    const kdrt_tree *t = w->tree;
-    if (w->visited++ >= t->node_count) return;
-    const kdrt__node *n = &t->nodes[index];
-    kdrt_tree_stats *st = w->st;
-    const double rel = w->inv_root > 0 ? box_area(lo, hi) * w->inv_root : 1.0;
-    st->node_count++;
+    const kdrt__node *n = &w->tree->nodes[index];
+    stats_part p;
+    memset(&p, 0, sizeof p);
+    const double rel = w->inv_root > 0 ? box_area(vox.lo, vox.hi) * w->inv_root : 1.0;
+    p.nodes = 1;
     if (kdrt__node_is_leaf(n)) {
         const uint32_t count = n->word.prim_count;
-        st->leaf_count++;
-        if (count == 0) st->empty_leaf_count++;
-        else w->tri_sum += count;
-        w->depth_sum += depth;
-        if (depth > st->max_depth) st->max_depth = depth;
-        w->sah += w->c_i * count * rel;
-        return;
+        p.leaves = 1;
+        p.empty = count == 0;
+        p.tri_sum = count;
+        p.depth_sum = depth;
+        p.max_depth = depth;
+        p.sah = w->c_i * count * rel;
+        return p;
     }
-    w->sah += w->c_t * rel;
+    p.sah = w->c_t * rel;
     const uint32_t child = kdrt__node_index(n), axis = kdrt__node_axis(n);
-    if ((uint64_t)child + 1 >= t->node_count || depth >= 128) return;
-    const float keep_hi = hi[axis], keep_lo = lo[axis];
-    hi[axis] = n->word.split;
-    stats_node(w, child, lo, hi, depth + 1);
-    hi[axis] = keep_hi;
-    lo[axis] = n->word.split;
-    stats_node(w, child + 1, lo, hi, depth + 1);
-    lo[axis] = keep_lo;
+    if ((uint64_t)child + 1 >= w->tree->node_count || child <= index || depth >= 128) return p;
+    box lv = vox, rv = vox;
+    lv.hi[axis] = n->word.split;
+    rv.lo[axis] = n->word.split;
+    stats_part l, r;
+    if (depth < STATS_TASK_DEPTH) {
+#ifdef _OPENMP
+#  pragma omp task default(none) shared(l) firstprivate(w, child, lv, depth)
+#endif
+        l = stats_node(w, child, lv, depth + 1);
+        r = stats_node(w, child + 1, rv, depth + 1);
+#ifdef _OPENMP
+#  pragma omp taskwait
+#endif
+    } else {
+        l = stats_node(w, child, lv, depth + 1);
+        r = stats_node(w, child + 1, rv, depth + 1);
+    }
+    p.sah += l.sah + r.sah;
+    p.depth_sum = l.depth_sum + r.depth_sum;
+    p.tri_sum = l.tri_sum + r.tri_sum;
+    p.nodes += l.nodes + r.nodes;
+    p.leaves = l.leaves + r.leaves;
+    p.empty = l.empty + r.empty;
+    p.max_depth = l.max_depth > r.max_depth ? l.max_depth : r.max_depth;
+    return p;
 }
 
 /* Walks the arrays alone, so it serves loaded trees too (the SAH cost uses tree->options'
  * cost constants, which the loader must fill). The SAH cost, without the empty bonus:
  *   sum_inner C_T SA(V)/SA(root) + sum_leaves C_I N SA(V)/SA(root). */
-void kdrt__tree_compute_stats(kdrt_tree *tree)
+static void compute_stats(kdrt_tree *tree, int32_t threads_requested)
 {
     kdrt_tree_stats st;
     memset(&st, 0, sizeof st);
@@ -1237,21 +1331,32 @@ void kdrt__tree_compute_stats(kdrt_tree *tree)
                (uint64_t)tree->triangle_count * sizeof(kdrt__tri);
     st.triangle_refs = tree->leaf_ref_count;
     if (tree->node_count > 0 && tree->nodes) {
-        float lo[3], hi[3];
-        memcpy(lo, tree->bounds_min, sizeof lo);
-        memcpy(hi, tree->bounds_max, sizeof hi);
-        const double root_area = box_area(lo, hi);
-        stats_walk w = {tree, tree->options.cost_traversal, tree->options.cost_intersect,
-                        root_area > 0 && root_area < INFINITY ? 1.0 / root_area : 0.0,
-                        0.0, 0.0, 0.0, 0, &st};
-        stats_node(&w, 0, lo, hi, 0);
-        const uint64_t full = st.leaf_count - st.empty_leaf_count;
-        st.average_leaf_depth = st.leaf_count ? w.depth_sum / (double)st.leaf_count : 0.0;
-        st.average_leaf_triangles = full ? w.tri_sum / (double)full : 0.0;
-        st.sah_cost = w.sah;
+        box vox;
+        memcpy(vox.lo, tree->bounds_min, sizeof vox.lo);
+        memcpy(vox.hi, tree->bounds_max, sizeof vox.hi);
+        const double root_area = box_area(vox.lo, vox.hi);
+        const stats_ctx w = {tree, tree->options.cost_traversal, tree->options.cost_intersect,
+                             root_area > 0 && root_area < INFINITY ? 1.0 / root_area : 0.0};
+        stats_part p;
+#ifdef _OPENMP
+        const int threads = tree->node_count > 100000 ? kdrt__resolve_threads(threads_requested) : 1;
+#  pragma omp parallel num_threads(threads) default(none) shared(w, vox, p)
+#  pragma omp single
+#endif
+        p = stats_node(&w, 0, vox, 0);
+        st.node_count = p.nodes;
+        st.leaf_count = p.leaves;
+        st.empty_leaf_count = p.empty;
+        st.max_depth = p.max_depth;
+        const uint64_t full = p.leaves - p.empty;
+        st.average_leaf_depth = p.leaves ? p.depth_sum / (double)p.leaves : 0.0;
+        st.average_leaf_triangles = full ? p.tri_sum / (double)full : 0.0;
+        st.sah_cost = p.sah;
     }
     tree->stats = st;
 }
+
+void kdrt__tree_compute_stats(kdrt_tree *tree) { compute_stats(tree, 0); }
 
 void kdrt__tree_free(kdrt_tree *tree)
 {

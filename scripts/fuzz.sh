@@ -1,0 +1,141 @@
+#!/bin/sh
+# fuzz.sh - build and run the libFuzzer targets of tests/fuzz (OBJ, MTL and .kdtree readers).
+#
+#   scripts/fuzz.sh                 build, make the seed corpora, run each target FUZZ_TIME s
+#   scripts/fuzz.sh build           build only (build-fuzz/fuzz_{obj,mtl,kdtree})
+#   scripts/fuzz.sh run obj [ARGS]  run one target with extra libFuzzer arguments
+#                                   (e.g. -runs=10000000 -jobs=1), corpus build-fuzz/corpus/obj
+#
+# Environment: FUZZ_TIME (seconds per target, default 60), FUZZ_TARGETS (default
+# "obj mtl kdtree"), FUZZ_BUILD (default build-fuzz), KDRT_SCENES (default ../shared/scenes),
+# CC (default clang-14, then clang). Needs clang with the compiler-rt fuzzer runtime and
+# libomp (Debian: clang-14 libclang-rt-14-dev libomp-14-dev). Exit status 1 when a target
+# reports a crash, a leak or a sanitizer error; the reproducer is left in FUZZ_BUILD/artifacts.
+set -eu
+
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+B=${FUZZ_BUILD:-$ROOT/build-fuzz}
+SCENES=${KDRT_SCENES:-$ROOT/../shared/scenes}
+TIME=${FUZZ_TIME:-60}
+TARGETS=${FUZZ_TARGETS:-obj mtl kdtree}
+
+find_cc() {
+    if [ -n "${CC:-}" ]; then echo "$CC"; return; fi
+    for c in clang-14 clang; do
+        if command -v $c >/dev/null 2>&1; then echo $c; return; fi
+    done
+    echo "fuzz.sh: clang not found (apt-get install -y clang libclang-rt-14-dev libomp-14-dev)" >&2
+    exit 1
+}
+
+build() {
+    CCX=$(find_cc)
+    mkdir -p "$B/obj" "$B/artifacts"
+    # libomp for clang's -fopenmp; GCC's libgomp does not serve clang's OpenMP calls.
+    if ! echo 'int main(void){return 0;}' | $CCX -fopenmp -x c - -o "$B/omp-check" 2>/dev/null; then
+        if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+            apt-get install -y libomp-14-dev >/dev/null
+        else
+            echo "fuzz.sh: clang -fopenmp does not link; install libomp-14-dev" >&2
+            exit 1
+        fi
+    fi
+    SAN="-fsanitize=address,undefined -fno-sanitize-recover=undefined"
+    CFLAGS="-std=gnu99 -O1 -g -fno-omit-frame-pointer -fopenmp -D_GNU_SOURCE -DKDRT_BUILDING_LIBRARY"
+    INC="-I$ROOT/include -I$ROOT/lib -I/usr/include/stb"
+    objs=""
+    # The sources lib/meson.build lists (and that exist), as the meson build takes them.
+    for src in $(sed -n "s/^ *'\([a-z_]*\/[a-z_]*\.c\)',*$/\1/p" "$ROOT/lib/meson.build"); do
+        [ -f "$ROOT/lib/$src" ] || continue
+        o="$B/obj/$(echo "$src" | tr / _ | sed 's/\.c$/.o/')"
+        if [ ! -f "$o" ] || [ "$ROOT/lib/$src" -nt "$o" ] || [ -n "$(find "$ROOT/lib" -name '*.h' -newer "$o" | head -1)" ]; then
+            $CCX $CFLAGS $INC $SAN -fsanitize=fuzzer-no-link -c "$ROOT/lib/$src" -o "$o"
+        fi
+        objs="$objs $o"
+    done
+    for t in obj mtl kdtree; do
+        $CCX $CFLAGS $INC $SAN -fsanitize=fuzzer "$ROOT/tests/fuzz/fuzz_$t.c" $objs \
+            -o "$B/fuzz_$t" -lz -lxxhash -lm -lpthread
+    done
+}
+
+# Seeds: the checked-in ones, the golden files, and small self-contained pieces of the shared
+# scenes (the first vertices of each mesh with the faces that use only them, whole small files).
+obj_piece() { # file -> at most 60 v/vt/vn and the faces that reference only those, <= 8 KB
+    awk 'BEGIN { nv = nt = nn = 0 }
+         { sub(/\r$/, "") }
+         $1 == "v" { if (++nv <= 60) print; next }
+         $1 == "vt" { if (++nt <= 60) print; next }
+         $1 == "vn" { if (++nn <= 60) print; next }
+         $1 == "f" { ok = 1
+                     for (i = 2; i <= NF; i++) { split($i, c, "/")
+                         for (k in c) if (c[k] != "" && (c[k] + 0 > 60 || c[k] + 0 < -60)) ok = 0 }
+                     if (ok && faces++ < 100) print; next }
+         $1 == "mtllib" || $1 == "usemtl" || $1 == "g" || $1 == "o" || $1 == "s" || $1 == "#" { print }' |
+        head -c 8192
+}
+
+corpus() {
+    C="$B/corpus"
+    mkdir -p "$C/obj" "$C/mtl" "$C/kdtree"
+    for t in obj mtl kdtree; do
+        [ -d "$ROOT/tests/fuzz/corpus/$t" ] && cp "$ROOT/tests/fuzz/corpus/$t"/* "$C/$t/" 2>/dev/null || true
+        [ -d "$ROOT/tests/fuzz/regressions" ] && for f in "$ROOT/tests/fuzz/regressions"/*."$t"; do
+            [ -f "$f" ] && cp "$f" "$C/$t/"
+        done
+    done
+    cp "$ROOT"/tests/golden/*.kdtree "$C/kdtree/"
+    cp "$ROOT"/tests/data/obj/*.obj "$C/obj/" 2>/dev/null || true
+    cp "$ROOT"/tests/data/obj/*.mtl "$C/mtl/" 2>/dev/null || true
+    if [ -d "$SCENES" ]; then
+        for f in $(cd "$SCENES" && find . -name '*.obj' -o -name '*.obj.gz' | sort); do
+            n=$(echo "$f" | sed 's|^\./||; s|/|_|g; s|\.gz$||')
+            [ -f "$C/obj/seed-$n" ] && continue
+            case "$f" in
+            *.gz) gzip -dc "$SCENES/$f" | head -n 200000 | obj_piece > "$C/obj/seed-$n" || true ;;
+            *) obj_piece < "$SCENES/$f" > "$C/obj/seed-$n" ;;
+            esac
+        done
+        for f in $(cd "$SCENES" && find . -name '*.mtl' | sort); do
+            n=$(echo "$f" | sed 's|^\./||; s|/|_|g')
+            head -c 8192 "$SCENES/$f" > "$C/mtl/seed-$n"
+        done
+        # one whole small scene, and one gzip stream
+        cp "$SCENES/cornell-box/CornellBox-Original.obj" "$C/obj/seed-cornell-whole.obj"
+        obj_piece < "$SCENES/suzanne.obj" | gzip -9 > "$C/obj/seed-suzanne.obj.gz"
+    else
+        echo "fuzz.sh: $SCENES not found; seeding from tests/ only" >&2
+    fi
+}
+
+run() {
+    t=$1
+    shift
+    dict=""
+    [ -f "$ROOT/tests/fuzz/$t.dict" ] && dict="-dict=$ROOT/tests/fuzz/$t.dict"
+    # stdin from /dev/null: an input naming /dev/stdin as its mtllib must not hang the run.
+    "$B/fuzz_$t" $dict -max_len=16384 -timeout=20 -rss_limit_mb=2560 \
+        -artifact_prefix="$B/artifacts/$t-" -print_final_stats=1 "$@" "$B/corpus/$t" < /dev/null
+}
+
+case "${1:-all}" in
+build) build ;;
+run) shift; t=$1; shift; build; corpus; run "$t" "$@" ;;
+all)
+    build
+    corpus
+    status=0
+    for t in $TARGETS; do
+        echo "== fuzz_$t: $TIME s"
+        if ! run "$t" -max_total_time="$TIME" > "$B/fuzz_$t.log" 2>&1; then
+            status=1
+            echo "fuzz_$t FAILED; see $B/fuzz_$t.log and $B/artifacts/" >&2
+            tail -40 "$B/fuzz_$t.log" >&2
+        else
+            grep -E '^stat::number_of_executed_units|^#[0-9]+.*DONE' "$B/fuzz_$t.log" | tail -2
+        fi
+    done
+    exit $status
+    ;;
+*) echo "usage: $0 [build | run TARGET [libFuzzer args] | all]" >&2; exit 2 ;;
+esac
