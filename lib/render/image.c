@@ -28,13 +28,39 @@
 #  pragma GCC diagnostic pop
 #endif
 
-/* Linear [0, 1] -> 8-bit sRGB (IEC 61966-2-1 transfer function). NaN and negatives give 0. */
-static unsigned char to_srgb8(float v)
+/* Linear [0, 1] -> 8-bit sRGB (IEC 61966-2-1 transfer function), rounded to nearest. */
+static double srgb_encode(double v)
 {
-    if (!(v > 0.0f)) return 0;
-    if (v >= 1.0f) return 255;
-    double s = v <= 0.0031308f ? 12.92 * v : 1.055 * pow((double)v, 1.0 / 2.4) - 0.055;
-    return (unsigned char)lrint(s * 255.0);
+    return v <= 0.0031308 ? 12.92 * v : 1.055 * pow(v, 1.0 / 2.4) - 0.055;
+}
+
+static double srgb_decode(double s)
+{
+    return s <= 0.04045 ? s / 12.92 : pow((s + 0.055) / 1.055, 2.4);
+}
+
+/* bounds[k] is the smallest linear value that encodes to at least k (k = 1..255): the inverse
+ * transfer function at the rounding midpoint (k - 0.5)/255, nudged until it agrees with the
+ * forward function. Encoding is then a branch-free 8-step binary search instead of a pow() per
+ * channel (which was a tenth of a small frame's time). */
+static void srgb_bounds(float bounds[256])
+{
+    bounds[0] = -INFINITY;
+    for (int k = 1; k < 256; k++) {
+        float b = (float)srgb_decode((k - 0.5) / 255.0);
+        while (b > 0.0f && lrint(srgb_encode(nextafterf(b, 0.0f)) * 255.0) >= k) b = nextafterf(b, 0.0f);
+        while (lrint(srgb_encode(b) * 255.0) < k) b = nextafterf(b, INFINITY);
+        bounds[k] = b;
+    }
+}
+
+static unsigned char to_srgb8(const float bounds[256], float v)
+{
+    if (!(v > 0.0f)) return 0;   /* NaN and negatives */
+    unsigned k = 0;
+    for (unsigned step = 128; step; step >>= 1)
+        if (bounds[k + step] <= v) k += step;
+    return (unsigned char)k;
 }
 
 static void stb_to_file(void *context, void *data, int size)
@@ -87,7 +113,9 @@ static bool write_body(FILE *f, const float *rgb, uint32_t w, uint32_t h, kdrt_i
     }
     unsigned char *px = malloc(n);
     if (!px) return false;
-    for (size_t i = 0; i < n; i++) px[i] = to_srgb8(rgb[i]);
+    float bounds[256];
+    srgb_bounds(bounds);
+    for (size_t i = 0; i < n; i++) px[i] = to_srgb8(bounds, rgb[i]);
     bool ok;
     if (fmt == KDRT_IMAGE_PPM) {
         fprintf(f, "P6\n%u %u\n255\n", w, h);

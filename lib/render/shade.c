@@ -9,6 +9,9 @@
  * is not occluded by that triangle itself. */
 #define KDRT__SHADOW_TFAR (1.0f - 1e-4f)
 
+/* max without fmaxf's NaN rules, which keep GCC from inlining it (inputs here are finite). */
+static inline float maxf(float a, float b) { return a > b ? a : b; }
+
 static const float *vertex(const kdrt_scene *s, uint32_t tri, int k)
 {
     return s->positions + 3 * (size_t)s->tri_vertex[3 * (size_t)tri + (size_t)k];
@@ -177,11 +180,11 @@ static void surface_at(const kdrt__render_ctx *ctx, const float d[3], const kdrt
     float w = 1.0f - hit->u - hit->v, mag = 0.0f;
     for (int i = 0; i < 3; i++) {
         sf->p[i] = w * p0[i] + hit->u * p1[i] + hit->v * p2[i];
-        mag = fmaxf(mag, fmaxf(fabsf(p0[i]), fmaxf(fabsf(p1[i]), fabsf(p2[i]))));
+        mag = maxf(mag, maxf(fabsf(p0[i]), maxf(fabsf(p1[i]), fabsf(p2[i]))));
     }
     /* The interpolated point lies within a few ulps of the largest vertex coordinate of the true
      * plane; 2^-18 of that magnitude (32 ulps) clears it at any scale. */
-    sf->eps = fmaxf(mag * 0x1p-18f, 0x1p-100f);
+    sf->eps = maxf(mag * 0x1p-18f, 0x1p-100f);
 
     float e1[3], e2[3], ng[3];
     kdrt__v3_sub(e1, p1, p0);
@@ -214,7 +217,7 @@ static void surface_at(const kdrt__render_ctx *ctx, const float d[3], const kdrt
 }
 
 static float clamp01(float x) { return x > 0.0f ? (x < 1.0f ? x : 1.0f) : 0.0f; }
-static float max3(const float c[3]) { return fmaxf(c[0], fmaxf(c[1], c[2])); }
+static float max3(const float c[3]) { return maxf(c[0], maxf(c[1], c[2])); }
 
 /* Is `target` visible from the surface point (origin offset towards the lit side)? */
 static bool visible(const kdrt__render_ctx *ctx, const surface *sf, const float target[3],
@@ -241,7 +244,7 @@ static void phong(const surface *sf, float opacity, const float l[3], const floa
     float rv = kdrt__v3_dot(r, sf->v);
     const kdrt_material *m = sf->m;
     float spec = 0.0f;
-    if (rv > 0.0f && max3(m->specular) > 0.0f) spec = powf(rv, fmaxf(m->shininess, 0.0f));
+    if (rv > 0.0f && max3(m->specular) > 0.0f) spec = powf(rv, maxf(m->shininess, 0.0f));
     for (int i = 0; i < 3; i++)
         rgb[i] += e[i] * (opacity * m->diffuse[i] * ndl + m->specular[i] * spec);
 }
@@ -420,10 +423,10 @@ static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t dep
     }
     float spec_max = max3(m->specular);
     float tint[3];
-    for (int i = 0; i < 3; i++) tint[i] = spec_max > 0.0f ? fmaxf(m->specular[i], 0.0f) / spec_max : 1.0f;
+    for (int i = 0; i < 3; i++) tint[i] = spec_max > 0.0f ? maxf(m->specular[i], 0.0f) / spec_max : 1.0f;
     float kr = reflectivity;
     if (kr > 0.0f || tir_weight > 0.0f) {
-        float wr = weight * fmaxf(kr * max3(tint), tir_weight);
+        float wr = weight * maxf(kr * max3(tint), tir_weight);
         if (wr >= ctx->opt.min_contribution) {
             float r[3];
             mirror(d, sf.n, r);
