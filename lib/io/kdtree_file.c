@@ -525,10 +525,17 @@ static kdrt_status check_tri_data(const char *name, const kdrt__file_view *v)
     const float *pos = (const float *)v->sec[KDRT__SEC_VERTICES];
     for (uint64_t i = 0; i < v->triangle_count; i++) {
         if (v->tri_layout == KDRT__TRI_WATERTIGHT) {
-            kdrt__tri expect;
-            kdrt__tri_make_watertight(&expect, pos + 3 * (size_t)tv[3 * i], pos + 3 * (size_t)tv[3 * i + 1],
-                                      pos + 3 * (size_t)tv[3 * i + 2]);
-            if (memcmp(&expect, &tris[i], sizeof expect) != 0)
+            /* bitwise equality with the record kdrt__tri_make_watertight() builds, without
+             * building it: the three vertices, then three zero words */
+            uint32_t rec[12], diff = 0;
+            memcpy(rec, &tris[i], sizeof rec);
+            for (int k = 0; k < 3; k++) {
+                uint32_t p[3];
+                memcpy(p, pos + 3 * (size_t)tv[3 * i + k], sizeof p);
+                diff |= (rec[3 * k] ^ p[0]) | (rec[3 * k + 1] ^ p[1]) | (rec[3 * k + 2] ^ p[2]);
+            }
+            diff |= rec[9] | rec[10] | rec[11];
+            if (KDRT__UNLIKELY(diff != 0))
                 return FORMAT("%s: triangle record %llu does not match its vertices", name, ULL(i));
         } else {
             uint32_t k;
@@ -539,22 +546,152 @@ static kdrt_status check_tri_data(const char *name, const kdrt__file_view *v)
     return KDRT_OK;
 }
 
-/* The pending right sibling of the walk. The cell is kept as separate floats and copied float
- * by float: copying whole structs right after a partial write stalls on store forwarding, which
- * made this walk three times slower. */
+/* A node still to visit with its depth and cell. The cell is kept as separate floats and copied
+ * float by float: copying whole structs right after a partial write stalls on store forwarding,
+ * which made the walk three times slower. */
 typedef struct dfs_entry {
     uint32_t node, depth;
     float lo[3], hi[3];
 } dfs_entry;
 
-/* Nodes: children in range and strictly after their parent (so no cycles), every node but the
- * root the child of exactly one parent, depth bounded, splits finite and inside the parent's
- * cell, leaf lists inside leaf_refs; leaf refs name existing triangles. Then the integral
- * statistics must agree with what was measured (triangle_refs counts the leaf_refs entries, as
- * kdrt__tree_compute_stats does; max_depth is the deepest leaf, root = 0). */
-static kdrt_status check_nodes(const char *name, kdrt__file_view *v)
+/* Subtrees below this depth are walked as separate tasks (at most 2^depth of them). */
+#define WALK_SPLIT_DEPTH 7u
+#define WALK_MAX_TASKS (1u << WALK_SPLIT_DEPTH)
+
+typedef struct walk_shared {
+    const char *name;
+    const kdrt__node *nodes;
+    uint32_t n;
+    uint64_t leaf_ref_count;
+    uint8_t *reached;          /* reached[c] = 1 once c was met as a child */
+    uint64_t total_visits;     /* atomic: all walks together, to stop a DAG early */
+} walk_shared;
+
+typedef struct walk_result {
+    kdrt_status status;
+    uint64_t visits, leaves, empty;
+    uint32_t max_depth;
+    char msg[320];
+} walk_result;
+
+static void walk_fail(walk_result *w, kdrt_status st)
 {
-    const kdrt__node *nodes = (const kdrt__node *)v->sec[KDRT__SEC_NODES];
+    w->status = st;
+    snprintf(w->msg, sizeof w->msg, "%s", kdrt_last_error());
+}
+
+/* Depth-first walk from `start`. With a frontier, inner nodes at depth `split_depth` are handed
+ * out instead of walked. Each inner node: split finite and inside the cell (R34), children after
+ * it and in range (R35), children at depth <= 64 (R36); each leaf: list inside leaf_refs (R33).
+ * Children are marked in `reached`; R37/R38 are decided from the marks and visit counts later:
+ * if every non-root node was reached and exactly n nodes were visited, every node has exactly
+ * one parent. A node with two parents makes the walk visit more than n nodes, so the walks stop
+ * once the shared count passes n: the time stays linear even for a hostile DAG. */
+static void walk(walk_shared *c, const dfs_entry *start, uint32_t split_depth, dfs_entry *frontier,
+                 size_t *frontier_count, walk_result *w)
+{
+    const char *name = c->name;
+    const kdrt__node *nodes = c->nodes;
+    const uint32_t n = c->n;
+    const uint64_t leaf_ref_count = c->leaf_ref_count;
+    uint8_t *reached = c->reached;
+    /* One pending sibling per level at most, so the stack never exceeds the depth limit. */
+    dfs_entry stack[KDRT__FILE_MAX_DEPTH + 2];
+    float lo[3], hi[3];
+    for (int k = 0; k < 3; k++) {
+        lo[k] = start->lo[k];
+        hi[k] = start->hi[k];
+    }
+    size_t top = 0;
+    uint32_t node = start->node, depth = start->depth, max_depth = 0;
+    uint64_t visits = 0, leaves = 0, empty = 0, unpublished = 0;
+    for (;;) {
+        const kdrt__node nd = nodes[node];
+        if (!kdrt__node_is_leaf(&nd) && frontier && depth == split_depth) {
+            dfs_entry *f = &frontier[(*frontier_count)++];
+            f->node = node;
+            f->depth = depth;
+            for (int k = 0; k < 3; k++) {
+                f->lo[k] = lo[k];
+                f->hi[k] = hi[k];
+            }
+            goto next;
+        }
+        visits++;
+        if (KDRT__UNLIKELY(++unpublished == 4096)) {
+            if (__atomic_add_fetch(&c->total_visits, unpublished, __ATOMIC_RELAXED) > n) {
+                walk_fail(w, FORMAT("%s: a node has two parents (the walk from the root meets "
+                                    "more than the %u nodes)", name, n));
+                break;
+            }
+            unpublished = 0;
+        }
+        if (kdrt__node_is_leaf(&nd)) {
+            uint64_t first = kdrt__node_index(&nd), count = nd.word.prim_count;
+            if (KDRT__UNLIKELY(first + count > leaf_ref_count)) {
+                walk_fail(w, FORMAT("%s: node %u: leaf list [%llu, %llu) beyond the %llu leaf references",
+                                    name, node, ULL(first), ULL(first + count), ULL(leaf_ref_count)));
+                break;
+            }
+            if (depth > max_depth) max_depth = depth;
+            leaves++;
+            empty += count == 0;
+            goto next;
+        }
+        {
+            uint32_t axis = kdrt__node_axis(&nd), left = kdrt__node_index(&nd);
+            float split = nd.word.split;
+            if (KDRT__UNLIKELY(!isfinite(split) || split < lo[axis] || split > hi[axis])) {
+                walk_fail(w, FORMAT("%s: node %u: split %g on axis %u outside its cell [%g, %g]", name,
+                                    node, (double)split, axis, (double)lo[axis], (double)hi[axis]));
+                break;
+            }
+            if (KDRT__UNLIKELY(left <= node || left >= n - 1)) {
+                walk_fail(w, FORMAT("%s: node %u: children %u and %u must lie in (%u, %u)", name, node,
+                                    left, left + 1, node, n));
+                break;
+            }
+            if (KDRT__UNLIKELY(depth + 1 > KDRT__FILE_MAX_DEPTH)) {
+                walk_fail(w, FORMAT("%s: node %u: children at depth %u, deeper than %u", name, node,
+                                    depth + 1, KDRT__FILE_MAX_DEPTH));
+                break;
+            }
+            /* relaxed atomic stores: plain moves, and well defined if two walks meet */
+            __atomic_store_n(&reached[left], 1, __ATOMIC_RELAXED);
+            __atomic_store_n(&reached[left + 1], 1, __ATOMIC_RELAXED);
+            dfs_entry *r = &stack[top++];
+            r->node = left + 1;
+            r->depth = depth + 1;
+            for (int k = 0; k < 3; k++) {
+                r->lo[k] = lo[k];
+                r->hi[k] = hi[k];
+            }
+            r->lo[axis] = split;
+            hi[axis] = split;
+            node = left;
+            depth++;
+            continue;
+        }
+    next:
+        if (!top) break;
+        top--;
+        node = stack[top].node;
+        depth = stack[top].depth;
+        for (int k = 0; k < 3; k++) {
+            lo[k] = stack[top].lo[k];
+            hi[k] = stack[top].hi[k];
+        }
+    }
+    __atomic_add_fetch(&c->total_visits, unpublished, __ATOMIC_RELAXED);
+    w->visits = visits;
+    w->leaves = leaves;
+    w->empty = empty;
+    w->max_depth = max_depth;
+}
+
+/* R32: leaf references name existing triangles. */
+static kdrt_status check_leaf_refs(const char *name, const kdrt__file_view *v)
+{
     const uint32_t *refs = (const uint32_t *)v->sec[KDRT__SEC_LEAF_REFS];
     uint32_t tri_count = (uint32_t)v->triangle_count, bad = 0;
     for (uint64_t i = 0; i < v->leaf_ref_count; i++) bad |= refs[i] >= tri_count;
@@ -563,112 +700,19 @@ static kdrt_status check_nodes(const char *name, kdrt__file_view *v)
             if (refs[i] >= tri_count)
                 return FORMAT("%s: leaf reference %llu names triangle %u (%u triangles)", name,
                               ULL(i), refs[i], tri_count);
-
-    uint32_t n = (uint32_t)v->node_count;
-    uint8_t *has_parent = calloc((n + 7) / 8, 1);
-    if (!has_parent) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "%s: out of memory checking nodes", name);
-    /* One pending sibling per level at most, so the stack never exceeds the depth limit. */
-    dfs_entry stack[KDRT__FILE_MAX_DEPTH + 2];
-    const uint8_t *b = v->sec[KDRT__SEC_BOUNDS];
-    float lo[3], hi[3];
-    for (int k = 0; k < 3; k++) {
-        lo[k] = rdf32(b + 4 * k);
-        hi[k] = rdf32(b + 12 + 4 * k);
-    }
-    size_t top = 0;
-    uint32_t node = 0, depth = 0, max_depth = 0;
-    uint64_t visited = 0, leaves = 0, empty = 0, leaf_ref_count = v->leaf_ref_count;
-    kdrt_status status = KDRT_OK;
-    for (;;) {
-        const kdrt__node nd = nodes[node];
-        visited++;
-        if (kdrt__node_is_leaf(&nd)) {
-            uint64_t first = kdrt__node_index(&nd), count = nd.word.prim_count;
-            if (KDRT__UNLIKELY(first + count > leaf_ref_count)) {
-                status = FORMAT("%s: node %u: leaf list [%llu, %llu) beyond the %llu leaf references",
-                                name, node, ULL(first), ULL(first + count), ULL(leaf_ref_count));
-                break;
-            }
-            if (depth > max_depth) max_depth = depth;
-            leaves++;
-            empty += count == 0;
-            if (!top) break;
-            top--;
-            node = stack[top].node;
-            depth = stack[top].depth;
-            for (int k = 0; k < 3; k++) {
-                lo[k] = stack[top].lo[k];
-                hi[k] = stack[top].hi[k];
-            }
-            continue;
-        }
-        uint32_t axis = kdrt__node_axis(&nd), left = kdrt__node_index(&nd);
-        float split = nd.word.split;
-        if (KDRT__UNLIKELY(!isfinite(split) || split < lo[axis] || split > hi[axis])) {
-            status = FORMAT("%s: node %u: split %g on axis %u outside its cell [%g, %g]", name,
-                            node, (double)split, axis, (double)lo[axis], (double)hi[axis]);
-            break;
-        }
-        if (KDRT__UNLIKELY(left <= node || left >= n - 1)) {
-            status = FORMAT("%s: node %u: children %u and %u must lie in (%u, %u)", name, node,
-                            left, left + 1, node, n);
-            break;
-        }
-        if (KDRT__UNLIKELY(depth + 1 > KDRT__FILE_MAX_DEPTH)) {
-            status = FORMAT("%s: node %u: children at depth %u, deeper than %u", name, node,
-                            depth + 1, KDRT__FILE_MAX_DEPTH);
-            break;
-        }
-        /* left is even or odd; the pair (left, left+1) may straddle a byte of the bitmap */
-        uint32_t c0 = left, c1 = left + 1;
-        if (KDRT__UNLIKELY((has_parent[c0 >> 3] >> (c0 & 7) & 1) | (has_parent[c1 >> 3] >> (c1 & 7) & 1))) {
-            status = FORMAT("%s: node %u has two parents", name,
-                            (has_parent[c0 >> 3] >> (c0 & 7) & 1) ? c0 : c1);
-            break;
-        }
-        has_parent[c0 >> 3] |= (uint8_t)(1u << (c0 & 7));
-        has_parent[c1 >> 3] |= (uint8_t)(1u << (c1 & 7));
-        dfs_entry *r = &stack[top++];
-        r->node = c1;
-        r->depth = depth + 1;
-        for (int k = 0; k < 3; k++) {
-            r->lo[k] = lo[k];
-            r->hi[k] = hi[k];
-        }
-        r->lo[axis] = split;
-        hi[axis] = split;
-        node = c0;
-        depth++;
-    }
-    free(has_parent);
-    if (status) return status;
-    if (visited != n)
-        return FORMAT("%s: %llu of %u nodes are unreachable from the root", name, ULL(n - visited), n);
-    v->leaf_depth_max = max_depth;
-    const uint8_t *st = v->sec[KDRT__SEC_STATS];
-    const struct { const char *what; uint64_t stored, measured; } agree[] = {
-        {"node_count", rd64(st), n},
-        {"leaf_count", rd64(st + 8), leaves},
-        {"empty_leaf_count", rd64(st + 16), empty},
-        {"triangle_refs", rd64(st + 24), v->leaf_ref_count},
-        {"max_depth", rd32(st + 40), max_depth},
-    };
-    for (size_t i = 0; i < sizeof agree / sizeof *agree; i++)
-        if (agree[i].stored != agree[i].measured)
-            return FORMAT("%s: stats %s is %llu, the nodes give %llu", name, agree[i].what,
-                          ULL(agree[i].stored), ULL(agree[i].measured));
     return KDRT_OK;
 }
 
-static kdrt_status check_content(const char *name, kdrt__file_view *v)
+/* A check run as one task: its status and its message, copied off its thread. */
+typedef struct task_result {
+    kdrt_status status;
+    char msg[320];
+} task_result;
+
+static void task_run(task_result *t, kdrt_status st)
 {
-    kdrt_status s;
-    if ((s = check_sizes(name, v))) return s;
-    if ((s = check_small_sections(name, v))) return s;
-    if ((s = check_geometry(name, v))) return s;
-    if ((s = check_materials_lights(name, v))) return s;
-    if ((s = check_tri_data(name, v))) return s;
-    return check_nodes(name, v);
+    t->status = st;
+    if (st) snprintf(t->msg, sizeof t->msg, "%s", kdrt_last_error());
 }
 
 /* Files above this size are checked by two threads. */
@@ -681,30 +725,126 @@ kdrt_status kdrt__file_check(const uint8_t *data, size_t size, const char *name,
     v->size = size;
     kdrt_status s = check_header_and_table(data, size, name, v);
     if (s) return s;
-    /* The hashing (section checksums, scene hash) and the content checks read disjoint state and
-     * are both safe on any bytes once the table is checked, so on two cores they run side by
-     * side; the results are then reported in the spec's order (checksums first). The detail
-     * messages are thread-local, hence copied out of the worker threads. */
-    kdrt_status s_hash = KDRT_OK, s_content = KDRT_OK;
-    char msg_hash[512] = "", msg_content[512] = "";
+    /* The sizes give every count the later checks index with; cheap, so done first. */
+    task_result sizes = {KDRT_OK, ""};
+    s = check_sizes(name, v);
+    if (!s) s = check_small_sections(name, v);
+    task_run(&sizes, s);
+    const bool content = sizes.status == KDRT_OK;
+
+    /* The remaining checks read the image and write only their own results, and each is safe on
+     * any bytes once the table and sizes are checked, so they run as tasks on two threads; the
+     * results are reported in the spec's rule order. */
+    enum { T_SUMS, T_GEOMETRY, T_MATERIALS, T_TRIS, T_REFS, T_COUNT };
+    task_result task[T_COUNT];
+    memset(task, 0, sizeof task);
     uint64_t scene_hash = 0;
-    const bool parallel = size >= PARALLEL_CHECK_BYTES;
-#pragma omp parallel sections num_threads(2) if (parallel)
-    {
-#pragma omp section
-        {
-            s_hash = check_checksums(data, name, v);
-            if (s_hash) snprintf(msg_hash, sizeof msg_hash, "%s", kdrt_last_error());
-            else scene_hash = view_scene_hash(v);
+    walk_shared ws = {name, (const kdrt__node *)v->sec[KDRT__SEC_NODES], (uint32_t)v->node_count,
+                      v->leaf_ref_count, NULL, 0};
+    walk_result top_walk, *walks = NULL;
+    dfs_entry *frontier = NULL;
+    size_t frontier_count = 0;
+    memset(&top_walk, 0, sizeof top_walk);
+    if (content) {
+        ws.reached = calloc(ws.n, 1);
+        frontier = malloc(WALK_MAX_TASKS * sizeof *frontier);
+        walks = calloc(WALK_MAX_TASKS, sizeof *walks);
+        if (!ws.reached || !frontier || !walks) {
+            free(ws.reached);
+            free(frontier);
+            free(walks);
+            return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "%s: out of memory checking nodes", name);
         }
-#pragma omp section
-        {
-            s_content = check_content(name, v);
-            if (s_content) snprintf(msg_content, sizeof msg_content, "%s", kdrt_last_error());
+        dfs_entry root;
+        const uint8_t *b = v->sec[KDRT__SEC_BOUNDS];
+        root.node = 0;
+        root.depth = 0;
+        for (int k = 0; k < 3; k++) {
+            root.lo[k] = rdf32(b + 4 * k);
+            root.hi[k] = rdf32(b + 12 + 4 * k);
         }
+        walk(&ws, &root, WALK_SPLIT_DEPTH, frontier, &frontier_count, &top_walk);
     }
-    if (s_hash) return kdrt__fail(s_hash, "%s", msg_hash);
-    if (s_content) return kdrt__fail(s_content, "%s", msg_content);
+    const bool parallel = size >= PARALLEL_CHECK_BYTES;
+#pragma omp parallel num_threads(2) if (parallel)
+#pragma omp single
+    {
+#pragma omp task
+        {
+            task_run(&task[T_SUMS], check_checksums(data, name, v));
+            if (!task[T_SUMS].status) scene_hash = view_scene_hash(v);
+        }
+        if (content) {
+            /* the triangle records are compared with the vertices their indices name, so
+             * only after the indices are known to be in range */
+#pragma omp task
+            {
+                task_run(&task[T_GEOMETRY], check_geometry(name, v));
+                if (!task[T_GEOMETRY].status) task_run(&task[T_TRIS], check_tri_data(name, v));
+            }
+#pragma omp task
+            task_run(&task[T_MATERIALS], check_materials_lights(name, v));
+#pragma omp task
+            task_run(&task[T_REFS], check_leaf_refs(name, v));
+            if (!top_walk.status)
+                for (size_t i = 0; i < frontier_count; i++) {
+#pragma omp task firstprivate(i)
+                    walk(&ws, &frontier[i], 0, NULL, NULL, &walks[i]);
+                }
+        }
+#pragma omp taskwait
+    }
+
+    kdrt_status result = KDRT_OK;
+    const char *msg = NULL;
+    const task_result *ordered[] = {&task[T_SUMS], &sizes, &task[T_GEOMETRY], &task[T_MATERIALS],
+                                    &task[T_TRIS], &task[T_REFS]};
+    for (size_t i = 0; i < sizeof ordered / sizeof *ordered && !result; i++)
+        if (ordered[i]->status) result = ordered[i]->status, msg = ordered[i]->msg;
+    if (!result && top_walk.status) result = top_walk.status, msg = top_walk.msg;
+    uint64_t visits = top_walk.visits, leaves = top_walk.leaves, empty = top_walk.empty;
+    uint32_t max_depth = top_walk.max_depth;
+    for (size_t i = 0; i < frontier_count && !result; i++) {
+        if (walks[i].status) result = walks[i].status, msg = walks[i].msg;
+        visits += walks[i].visits;
+        leaves += walks[i].leaves;
+        empty += walks[i].empty;
+        if (walks[i].max_depth > max_depth) max_depth = walks[i].max_depth;
+    }
+    if (result) {
+        free(ws.reached);
+        free(frontier);
+        free(walks);
+        return kdrt__fail(result, "%s", msg);
+    }
+    /* R37, R38 (see walk()). */
+    uint32_t unreached = 0;
+    for (uint32_t i = 1; i < ws.n && !unreached; i++)
+        if (!ws.reached[i]) unreached = i;
+    free(ws.reached);
+    free(frontier);
+    free(walks);
+    if (visits > ws.n)
+        return FORMAT("%s: a node has two parents (the walk from the root meets %llu nodes, there are %u)",
+                      name, ULL(visits), ws.n);
+    if (unreached || visits < ws.n)
+        return FORMAT("%s: node %u is unreachable from the root", name, unreached);
+    v->leaf_depth_max = max_depth;
+    /* R39: triangle_refs counts the leaf_refs entries, as kdrt__tree_compute_stats does;
+     * max_depth is the depth of the deepest leaf, root = 0. */
+    const uint8_t *st = v->sec[KDRT__SEC_STATS];
+    const struct { const char *what; uint64_t stored, measured; } agree[] = {
+        {"node_count", rd64(st), ws.n},
+        {"leaf_count", rd64(st + 8), leaves},
+        {"empty_leaf_count", rd64(st + 16), empty},
+        {"triangle_refs", rd64(st + 24), v->leaf_ref_count},
+        {"max_depth", rd32(st + 40), max_depth},
+    };
+    for (size_t i = 0; i < sizeof agree / sizeof *agree; i++)
+        if (agree[i].stored != agree[i].measured)
+            return FORMAT("%s: stats %s is %llu, the nodes give %llu", name, agree[i].what,
+                          ULL(agree[i].stored), ULL(agree[i].measured));
+    /* R40 */
     if (scene_hash != v->scene_hash)
         return kdrt__fail(KDRT_ERR_CHECKSUM,
                           "%s: scene hash mismatch (stored %016llx, computed %016llx)", name,
