@@ -22,6 +22,15 @@ static double now(void)
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* CPU seconds of the whole process (all threads): on a shared machine, rays per CPU second
+ * still measures the code while wall time measures the neighbours too. */
+static double cpu_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
 static const char *scene_path(const char *name, char *buf, size_t size)
 {
     const char *file = !strcmp(name, "bunny") ? "stanford-bunny.obj"
@@ -90,7 +99,8 @@ static int bench_scene(const char *name, uint32_t size, int frames, int pmax)
     kdrt_scene_release(scene);
     printf("\n%s: %llu triangles, load %.2f s, build %.2f s, %ux%u\n", name,
            (unsigned long long)si.triangle_count, t_load, t_build, size, size);
-    printf("%-8s %3s %10s %8s %9s %8s %6s\n", "schedule", "P", "frame ms", "fps", "Mrays/s", "S(P)", "E(P)");
+    printf("%-8s %3s %10s %8s %9s %8s %6s %10s %12s\n", "schedule", "P", "frame ms", "fps", "Mrays/s", "S(P)",
+           "E(P)", "cpu ms", "Mrays/cpu-s");
 
     float *img = malloc((size_t)size * size * 3 * sizeof(float));
     const char *names[3] = {"static", "dynamic", "guided"};
@@ -101,11 +111,13 @@ static int bench_scene(const char *name, uint32_t size, int frames, int pmax)
             kdrt_render_options_init(&o);
             o.threads = p;
             o.schedule = sch;
-            double best = INFINITY, mrays = 0;
+            double best = INFINITY, mrays = 0, cpu = INFINITY;
             kdrt_render_stats st;
             kdrt_render(tree, cam, &o, img, &st);   /* warm-up (thread pool, caches) */
             for (int f = 0; f < frames; f++) {
+                double c0 = cpu_now();
                 kdrt_render(tree, cam, &o, img, &st);
+                cpu = fmin(cpu, cpu_now() - c0);
                 if (st.seconds < best) {
                     best = st.seconds;
                     mrays = st.mrays_per_second;
@@ -113,8 +125,9 @@ static int bench_scene(const char *name, uint32_t size, int frames, int pmax)
             }
             if (p == 1) t1 = best;
             double sp = t1 / best;
-            printf("%-8s %3d %10.2f %8.1f %9.2f %8.3f %6.3f\n", names[sch], p, best * 1e3, 1.0 / best, mrays,
-                   sp, sp / p);
+            double rays = mrays * best;   /* Mrays per frame */
+            printf("%-8s %3d %10.2f %8.1f %9.2f %8.3f %6.3f %10.2f %12.2f\n", names[sch], p, best * 1e3, 1.0 / best,
+                   mrays, sp, sp / p, cpu * 1e3, rays / cpu);
             if (sch == 0 && p == 1)
                 printf("  rays/frame: primary %llu, shadow %llu, reflection %llu, refraction %llu\n",
                        (unsigned long long)st.primary_rays, (unsigned long long)st.shadow_rays,
