@@ -118,25 +118,25 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
             const float tsplit = (n.word.split - org[axis]) * s.inv[axis];
             const uint32_t first = n.bits >> 2, sign = s.sign[axis];
             const uint32_t near = first + sign, far = first + (sign ^ 1u);
-            const float slack = s.slack[axis];
-            /* negated comparisons: a NaN split distance (ray in the plane) visits both */
-            const int need_near = !(tsplit < tmin - slack);
-            const int need_far = !(tsplit > tmax + slack);
-            if (need_near && need_far) {
-                const float far_min = tsplit - slack > tmin ? tsplit - slack : tmin;
-                const float near_max = tsplit + slack < tmax ? tsplit + slack : tmax;
+            const float hi = tsplit + s.slack[axis], lo = tsplit - s.slack[axis];
+            /* Comparisons written so that a NaN split distance (the ray lies in the plane)
+             * takes the last case and visits both children. A branch-free select was measured
+             * slower: it puts tmax on the loop's dependency chain, which prediction hides. */
+            if (hi < tmin) {
+                idx = far;  /* the ray enters this cell beyond the plane */
+            } else if (lo > tmax) {
+                idx = near; /* the ray leaves this cell before the plane */
+            } else {
                 if (KDRT__LIKELY(sp < KDRT__TRAVERSE_STACK)) {
                     stack[sp].node = far;
-                    stack[sp].tmin = far_min;
+                    stack[sp].tmin = lo > tmin ? lo : tmin;
                     stack[sp].tmax = tmax;
                     sp++;
                 } else {
-                    overflow = 1;
+                    overflow = 1; /* the brute-force pass below restores correctness */
                 }
-                tmax = near_max;
+                tmax = hi < tmax ? hi : tmax;
                 idx = near;
-            } else {
-                idx = need_near ? near : far;
             }
             n = nodes[idx];
             axis = n.bits & 3u;

@@ -116,13 +116,14 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
     float U = Cx * By - Cy * Bx;
     float V = Ax * Cy - Ay * Cx;
     float W = Bx * Ay - By * Ax;
-    if (KDRT__UNLIKELY(U == 0.0f || V == 0.0f || W == 0.0f)) {
+    if (KDRT__UNLIKELY((U == 0.0f) | (V == 0.0f) | (W == 0.0f))) {
         /* exact products in double decide the sign of a (near-)zero edge function */
         U = (float)((double)Cx * (double)By - (double)Cy * (double)Bx);
         V = (float)((double)Ax * (double)Cy - (double)Ay * (double)Cx);
         W = (float)((double)Bx * (double)Ay - (double)By * (double)Ax);
     }
-    if ((U < 0.0f || V < 0.0f || W < 0.0f) && (U > 0.0f || V > 0.0f || W > 0.0f)) return 0;
+    /* one branch: mixed signs (not all >= 0 and not all <= 0) miss, either winding hits */
+    if (((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f))) return 0;
     const float det = U + V + W;
     if (det == 0.0f) return 0; /* ray in the triangle's plane, or a degenerate triangle */
     const float T = U * (r->sz * az) + V * (r->sz * bz) + W * (r->sz * cz);
