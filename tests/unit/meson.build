@@ -10,6 +10,7 @@ unit_tests = {
   'format': ['test_format.c', 'testutil.c'],
   'camera': ['test_camera.c', 'testutil.c'],
   'render': ['test_render.c', 'testutil.c'],
+  'job': ['test_job.c', 'testutil.c'],
 }
 foreach name, srcs : unit_tests
   if not fs.exists(srcs[0])
