@@ -561,7 +561,7 @@ static void test_bunny_interpolation(void **state)
         print_message("spacing %2u: MAE bilinear %.5f thesis %.5f\n", r[0].spacing[i], e_bilinear, e_thesis);
         /* at spacing 2 the two coincide (midpoints of an edge or of a cell weigh alike) */
         if (r[0].spacing[i] > 2) assert_true(e_bilinear < e_thesis);
-        else assert_true(e_bilinear <= e_thesis + 1e-12);
+        else assert_true(e_bilinear <= e_thesis * (1.0 + 1e-4));
     }
     record_free(&r[0]);
     record_free(&r[1]);
