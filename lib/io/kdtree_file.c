@@ -812,10 +812,12 @@ kdrt_status kdrt__file_check(const uint8_t *data, size_t size, const char *name,
         if (walks[i].max_depth > max_depth) max_depth = walks[i].max_depth;
     }
     if (result) {
+        /* msg may point into walks[]: record it before freeing */
+        kdrt__fail(result, "%s", msg);
         free(ws.reached);
         free(frontier);
         free(walks);
-        return kdrt__fail(result, "%s", msg);
+        return result;
     }
     /* R37, R38 (see walk()). */
     uint32_t unreached = 0;
