@@ -278,6 +278,90 @@ static void test_shadow_ambient_only(void **state)
     kdrt_tree_release(t);
 }
 
+/* Far from the origin (coordinates ~3e4, where a float's ulp is ~0.004) a fixed epsilon would
+ * let shadow rays hit their own plane; the offset scaled to the hit's magnitude must not. */
+static void test_no_self_shadowing_far_away(void **state)
+{
+    (void)state;
+    const double T[3] = {3e4, 5e3, -2e4};
+    kdrt_scene *s = new_scene();
+    kdrt_material m;
+    kdrt_material_init(&m);
+    memcpy(m.diffuse, KD, sizeof KD);
+    uint32_t mat = add_material(s, &m);
+    add_rect(s, 1, (float)T[1], (float)T[2] - 50, (float)T[2] + 50, (float)T[0] - 50, (float)T[0] + 50, 1, mat);
+    kdrt_light l;
+    kdrt_light_init(&l);
+    const float lp[3] = {(float)T[0] + 1.0f, (float)T[1] + 8.0f, (float)T[2] - 2.0f};
+    memcpy(l.position, lp, sizeof lp);
+    memcpy(l.color, LCOL, 12);
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_tree *t = build(s);
+    kdrt_camera *c = camera((float)T[0], (float)T[1] + 6, (float)T[2] + 6, (float)T[0], (float)T[1],
+                            (float)T[2], 60, 40, 30);
+    kdrt_render_options o;
+    kdrt_render_options_init(&o);
+    float *img = render(t, c, &o, NULL);
+    for (uint32_t j = 0; j < 30; j++)
+        for (uint32_t i = 0; i < 40; i++) {
+            double o3[3], d[3];
+            pixel_ray(c, i, j, o3, d);
+            double tt = (T[1] - o3[1]) / d[1];
+            double p[3] = {o3[0] + tt * d[0], T[1], o3[2] + tt * d[2]};
+            double lv[3] = {lp[0] - p[0], lp[1] - p[1], lp[2] - p[2]};
+            normalize3(lv);
+            double want = KD[0] * (o.ambient[0] + LCOL[0] * lv[1]);   /* no specular, no fall-off */
+            float got = img[3 * (j * 40 + i)];
+            if (!near(got, want, 1e-2)) fail_msg("pixel (%u,%u): got %.5f want %.5f", i, j, (double)got, want);
+        }
+    free(img);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
+/* Per-vertex normals replace the geometric normal in the shading: a flat quad whose vertex
+ * normals all lean by the same angle is lit as a plane with that normal. */
+static void test_vertex_normals(void **state)
+{
+    (void)state;
+    kdrt_scene *s = new_scene();
+    kdrt_material m;
+    kdrt_material_init(&m);
+    memcpy(m.diffuse, KD, sizeof KD);
+    uint32_t mat = add_material(s, &m);
+    const float pos[12] = {-10, 0, 10, 10, 0, 10, 10, 0, -10, -10, 0, -10};
+    const float nl[3] = {0.5f, 0.8660254f, 0.0f};
+    const float nrm[12] = {nl[0], nl[1], nl[2], nl[0], nl[1], nl[2], nl[0], nl[1], nl[2], nl[0], nl[1], nl[2]};
+    const uint32_t idx[6] = {0, 1, 2, 0, 2, 3};
+    assert_int_equal(kdrt_scene_add_mesh(s, pos, 4, idx, 2, nrm, NULL, mat, NULL), KDRT_OK);
+    kdrt_light l;
+    kdrt_light_init(&l);
+    l.position[0] = 4.0f;
+    l.position[1] = 3.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_tree *t = build(s);
+    kdrt_camera *c = camera(0, 3, 3, 0, 0, 0, 50, 32, 24);
+    kdrt_render_options o;
+    kdrt_render_options_init(&o);
+    float *img = render(t, c, &o, NULL);
+    for (uint32_t j = 0; j < 24; j++)
+        for (uint32_t i = 0; i < 32; i++) {
+            double o3[3], d[3];
+            pixel_ray(c, i, j, o3, d);
+            double tt = -o3[1] / d[1];
+            double p[3] = {o3[0] + tt * d[0], 0, o3[2] + tt * d[2]};
+            double lv[3] = {l.position[0] - p[0], l.position[1] - p[1], l.position[2] - p[2]};
+            normalize3(lv);
+            double ndl = fmax(0.0, lv[0] * nl[0] + lv[1] * nl[1] + lv[2] * nl[2]);
+            double want = KD[1] * (o.ambient[1] + ndl);
+            float got = img[3 * (j * 32 + i) + 1];
+            if (!near(got, want, 2e-4)) fail_msg("pixel (%u,%u): got %.5f want %.5f", i, j, (double)got, want);
+        }
+    free(img);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
 /* ---------------------------------------------------------------------------------------- */
 /* Mirror, refraction, total internal reflection                                             */
 
@@ -375,7 +459,7 @@ static void test_refraction_slab(void **state)
     const double nz[3] = {0, 0, 1};
     for (uint32_t j = 0; j < 32; j++)
         for (uint32_t i = 0; i < 64; i++) {
-            double o3[3], d[3], t1[3], t2[3];
+            double o3[3], d[3], t1[3] = {0, 0, 0}, t2[3] = {0, 0, 0};
             pixel_ray(c, i, j, o3, d);
             double a = -o3[2] / d[2];
             double p1[3] = {o3[0] + a * d[0], o3[1] + a * d[1], 0};
@@ -919,6 +1003,8 @@ int main(void)
         cmocka_unit_test(test_phong_plane),
         cmocka_unit_test(test_falloff_terms),
         cmocka_unit_test(test_shadow_ambient_only),
+        cmocka_unit_test(test_no_self_shadowing_far_away),
+        cmocka_unit_test(test_vertex_normals),
         cmocka_unit_test(test_mirror),
         cmocka_unit_test(test_refraction_slab),
         cmocka_unit_test(test_total_internal_reflection),
