@@ -10,6 +10,7 @@
 #include "kdrt.h"
 
 #include <math.h>
+#include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -82,6 +83,12 @@ static int bench_scene(const char *name, uint32_t size, int frames, int pmax)
     l.position[0] = c[0] + 0.6f * ext;
     l.position[1] = hi[1] + 0.8f * ext;
     l.position[2] = c[2] + 0.9f * ext;
+    bool room = !strcmp(name, "showcase");   /* a closed room: camera and light go inside */
+    if (room) {
+        l.position[0] = 1.0f;
+        l.position[1] = hi[1] - 0.5f;
+        l.position[2] = 2.0f;
+    }
     kdrt_scene_add_light(scene, &l, NULL);
 
     kdrt_tree *tree = NULL;
@@ -94,8 +101,13 @@ static int bench_scene(const char *name, uint32_t size, int frames, int pmax)
     double t_build = now() - t0;
     const float eye[3] = {c[0] + 0.3f, c[1] + 0.35f, c[2] + 1.0f}, up[3] = {0, 1, 0};
     kdrt_camera *cam = NULL;
-    kdrt_camera_create(eye, c, up, 45, size, size, &cam);
-    kdrt_camera_fit_scene(cam, scene);
+    if (room) {
+        const float reye[3] = {0.0f, 0.55f * hi[1], 0.95f * hi[2]}, rat[3] = {0.0f, 0.3f * hi[1], 0.0f};
+        kdrt_camera_create(reye, rat, up, 60, size, size, &cam);
+    } else {
+        kdrt_camera_create(eye, c, up, 45, size, size, &cam);
+        kdrt_camera_fit_scene(cam, scene);
+    }
     kdrt_scene_release(scene);
     printf("\n%s: %llu triangles, load %.2f s, build %.2f s, %ux%u\n", name,
            (unsigned long long)si.triangle_count, t_load, t_build, size, size);
