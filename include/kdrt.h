@@ -663,7 +663,8 @@ KDRT_API kdrt_status kdrt_camera_ray(const kdrt_camera *camera, float x, float y
 typedef enum kdrt_aa_mode {
     KDRT_AA_OFF = 0,      /**< one ray through each pixel centre */
     KDRT_AA_ADAPTIVE = 1, /**< rays at pixel corners; where the 4 corner colours of a pixel differ
-                               by more than aa_threshold (in any channel), 5 new rays (edge
+                               by more than aa_threshold (in any channel, after clamping
+                               to [0, 1]), 5 new rays (edge
                                midpoints and centre) split it into 4 quads, recursively up to
                                aa_max_depth; each quad contributes the mean of its corners */
     KDRT_AA_JITTER = 2,   /**< aa_grid x aa_grid jittered samples per pixel (seeded) */
