@@ -8,3 +8,8 @@ foreach t : ['kdbuild', 'kdrender']
     set_variable(t + '_exe', exe)
   endif
 endforeach
+
+# kdrender-mpi (option 'mpi'): only when MPI is found.
+if not get_option('mpi').disabled()
+  subdir('mpi')
+endif
