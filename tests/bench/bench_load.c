@@ -6,7 +6,9 @@
  * For each scene: one build with the default options (THREADS, 0 = all cores), one save, then
  * RUNS loads of the saved file (median and minimum reported). The page cache is warm: the file
  * was just written and is re-read from memory, so the figure is the reader's own cost (mmap with
- * MAP_POPULATE, every checksum, every structural check), not the disk's. Public API only. */
+ * MAP_POPULATE, every checksum, every structural check), not the disk's. The CPU time of the
+ * load (all threads, CLOCK_PROCESS_CPUTIME_ID) is given too: on a busy machine the wall time
+ * mostly measures waiting for a core. Public API only. */
 #define _POSIX_C_SOURCE 200809L
 #include "kdrt.h"
 
@@ -21,6 +23,13 @@ static double now(void)
 {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static double cpu_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
@@ -61,12 +70,14 @@ static int bench(const char *obj, int runs, int threads, const char *tmpdir)
     kdrt_tree_release(tree);
     struct stat sb;
     stat(path, &sb);
-    double *t = calloc((size_t)runs, sizeof *t);
+    double *t = calloc((size_t)runs, sizeof *t), *cpu = calloc((size_t)runs, sizeof *cpu);
     for (int i = 0; i < runs; i++) {
         kdrt_tree *loaded = NULL;
+        double c0 = cpu_now();
         t0 = now();
         kdrt_status st = kdrt_tree_load(path, &loaded);
         t[i] = now() - t0;
+        cpu[i] = cpu_now() - c0;
         if (st != KDRT_OK) {
             fprintf(stderr, "bench_load: load: %s\n", kdrt_last_error());
             return 1;
@@ -74,13 +85,15 @@ static int bench(const char *obj, int runs, int threads, const char *tmpdir)
         kdrt_tree_release(loaded);
     }
     qsort(t, (size_t)runs, sizeof *t, cmp_double);
+    qsort(cpu, (size_t)runs, sizeof *cpu, cmp_double);
     double median = t[runs / 2], best = t[0];
     const char *name = strrchr(obj, '/') ? strrchr(obj, '/') + 1 : obj;
-    printf("| %-24s | %9llu | %8.2f | %8.1f | %7.3f | %8.1f | %8.1f | %7.0fx | %6.2f |\n", name,
+    printf("| %-24s | %9llu | %8.2f | %8.1f | %7.3f | %8.1f | %8.1f | %8.1f | %7.0fx |\n", name,
            (unsigned long long)info.triangle_count, build, (double)sb.st_size / 1048576.0, save,
-           1e3 * median, 1e3 * best, build / median, (double)sb.st_size / median / 1e9);
+           1e3 * median, 1e3 * best, 1e3 * cpu[runs / 2], build / median);
     fflush(stdout);
     free(t);
+    free(cpu);
     unlink(path);
     return 0;
 }
@@ -100,7 +113,7 @@ int main(int argc, char **argv)
         first++;
     }
     if (runs < 1) runs = 1;
-    printf("| scene | triangles | build s | file MiB | save s | load ms (median of %d) | load ms (min) | build/load | GB/s |\n", runs);
+    printf("| scene | triangles | build s | file MiB | save s | load ms (median of %d) | load ms (min) | load CPU ms (median, all threads) | build/load |\n", runs);
     printf("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     int status = 0;
     if (first < argc) {
