@@ -36,6 +36,7 @@ typedef struct result_header {
     uint32_t item;
     int32_t status;
     double seconds;
+    double waited;            /* seconds the worker sat idle waiting for this item */
     uint64_t rays;
 } result_header;
 
@@ -284,6 +285,7 @@ static int schedule_master(MPI_Comm comm, sched *s)
             nap();
             continue;
         }
+        double t_serve = now();
         int count = 0, src = st.MPI_SOURCE;
         MPI_Get_count(&st, MPI_BYTE, &count);
         rc = MPI_Recv(msg, count, MPI_BYTE, src, TAG_RESULT, comm, MPI_STATUS_IGNORE);
@@ -305,6 +307,7 @@ static int schedule_master(MPI_Comm comm, sched *s)
             s->completed++;
             s->stats->result_bytes += (uint64_t)count - sizeof h;
             s->stats->render_seconds += h.seconds;
+            s->stats->wait_seconds += h.waited;
             s->stats->rays += h.rays;
             if (src < 256) s->stats->per_rank_items[src]++;
         }
@@ -319,6 +322,7 @@ static int schedule_master(MPI_Comm comm, sched *s)
             result = -1;
             break;
         }
+        s->stats->serve_seconds += now() - t_serve;
     }
     /* After a signal the local renderer may be in the middle of an item: leave it, the caller
      * reports and exits. */
@@ -342,13 +346,15 @@ static int schedule_worker(MPI_Comm comm, sched *s)
         set_error("out of memory");
         return -1;
     }
-    result_header h = {NO_ITEM, 0, 0, 0};
+    result_header h = {NO_ITEM, 0, 0, 0, 0};
     memcpy(msg, &h, sizeof h);
     int rc = MPI_SUCCESS;
     for (uint32_t k = 0; k < s->prefetch && rc == MPI_SUCCESS; k++)
         rc = MPI_Send(msg, (int)sizeof h, MPI_BYTE, 0, TAG_RESULT, comm);
     uint32_t outstanding = s->prefetch, head = 0, queued = 0;
     while (rc == MPI_SUCCESS) {
+        double t_wait = now();
+        bool starved = queued == 0;
         /* Collect answers: wait when there is nothing to do, else just drain what has come. */
         while (outstanding > 0) {
             int flag = 0;
@@ -371,6 +377,7 @@ static int schedule_worker(MPI_Comm comm, sched *s)
         queued--;
         size_t bytes = 0;
         h.item = item;
+        h.waited = starved ? now() - t_wait : 0;
         h.status = s->run(s->user, item, msg + sizeof h, &bytes, &h.seconds, &h.rays);
         memcpy(msg, &h, sizeof h);
         rc = MPI_Send(msg, (int)(sizeof h + bytes), MPI_BYTE, 0, TAG_RESULT, comm);
@@ -496,7 +503,7 @@ static void report_previous_run(const char *path, uint32_t count, uint32_t first
             memset(st, 0, count);
             in_run = true;
             ended = false;
-        } else if (!strncmp(line, "end ", 4)) {
+        } else if (!strncmp(line, "end complete", 12)) {
             ended = true;
         } else if (sscanf(line, "assign %u %d", &n, &r) == 2 && n >= first && n - first < count) {
             st[n - first] = FRAME_ASSIGNED;

@@ -48,6 +48,9 @@ typedef struct kdrt_mpi_stats {
     double seconds;            /* wall clock of the distributed phase on rank 0 */
     double prepass_seconds;    /* tiles: the coarse cost pre-pass (wall clock, all ranks) */
     double render_seconds;     /* sum over ranks of time spent inside the render callbacks */
+    double wait_seconds;       /* sum over workers of time idle waiting for an item (the first
+                                  wait of each worker, from its start, is included) */
+    double serve_seconds;      /* rank 0's main thread: receiving, bookkeeping, answering */
     uint64_t rays;             /* all rays of the run */
     int ranks;
     uint32_t per_rank_items[256]; /* items rendered by rank r (r < 256) */
