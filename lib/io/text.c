@@ -73,7 +73,9 @@ kdrt_status kdrt__text_open(kdrt__text *t, const char *path, size_t max_line)
     ssize_t got;
     do got = pread(fd, magic, 2, 0);
     while (got < 0 && errno == EINTR);
-    if (got < 0) {
+    /* A pipe or FIFO cannot be peeked at: it is read as plain text (gzip is refused below). */
+    const bool stream = got < 0 && errno == ESPIPE;
+    if (got < 0 && !stream) {
         int e = errno;
         close(fd);
         return kdrt__fail(KDRT_ERR_IO, "%s: %s", path, strerror(e));
@@ -101,6 +103,10 @@ kdrt_status kdrt__text_open(kdrt__text *t, const char *path, size_t max_line)
     if (st) {
         kdrt__text_close(t);
         return st;
+    }
+    if (stream && t->len >= 2 && (unsigned char)t->buf[0] == 0x1f && (unsigned char)t->buf[1] == 0x8b) {
+        kdrt__text_close(t);
+        return kdrt__fail(KDRT_ERR_IO, "%s: gzip data from a pipe is not supported; decompress it first", path);
     }
     if (t->len >= 3 && memcmp(t->buf, "\xEF\xBB\xBF", 3) == 0) t->pos = 3;
     return KDRT_OK;

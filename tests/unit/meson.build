@@ -10,6 +10,8 @@ unit_tests = {
   'format': ['test_format.c', 'testutil.c'],
   'camera': ['test_camera.c', 'testutil.c'],
   'render': ['test_render.c', 'testutil.c'],
+  'badinput': ['test_badinput.c', 'testutil.c'],
+  'stress': ['test_stress.c', 'testutil.c'],
   'job': ['test_job.c', 'testutil.c'],
 }
 foreach name, srcs : unit_tests
