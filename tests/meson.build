@@ -11,6 +11,9 @@ subdir('unit')
 subdir('cli')
 subdir('bench')
 subdir('python')
+if is_variable('kdrender_mpi_exe')
+  subdir('mpi')
+endif
 
 # meson install into a temporary prefix, then C and C++ programs built with pkg-config.
 test('install', find_program('install/install_test.sh'),
