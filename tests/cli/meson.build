@@ -28,3 +28,11 @@ if is_variable('kdrender_exe')
     depends: is_variable('kdbuild_exe') ? [kdbuild_exe] : [],
     suite: 'cli', env: test_env, timeout: 300)
 endif
+
+# test_stress with the full 10,000 start / move / cancel / restart cycles per thread count.
+stress_env = environment({'KDRT_SCENES': scenes_dir, 'KDRT_SOURCE_ROOT': meson.project_source_root(),
+                          'KDRT_STRESS_CYCLES': '10000'})
+test('stress-slow', executable('test_stress_slow', ['../unit/test_stress.c', '../unit/testutil.c'],
+    dependencies: [kdrt_internal_dep, cmocka_dep],
+    include_directories: [inc_public, inc_lib]),
+  suite: 'slow', env: stress_env, timeout: 1800)
