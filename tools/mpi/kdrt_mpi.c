@@ -25,6 +25,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -72,6 +73,15 @@ static double now(void)
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* CPU seconds (user + system) of this process so far, all threads. */
+static double cpu_seconds(void)
+{
+    struct rusage ru;
+    if (getrusage(RUSAGE_SELF, &ru) != 0) return 0;
+    return (double)ru.ru_utime.tv_sec + 1e-6 * (double)ru.ru_utime.tv_usec + (double)ru.ru_stime.tv_sec +
+           1e-6 * (double)ru.ru_stime.tv_usec;
+}
+
 static void nap(void)
 {
     struct timespec ts = {0, POLL_NS};
@@ -94,6 +104,15 @@ static int sleepy_barrier(MPI_Comm comm)
     MPI_Request req;
     int rc = MPI_Ibarrier(comm, &req);
     return rc == MPI_SUCCESS ? sleepy_wait(&req) : rc;
+}
+
+/* Sum of every rank's CPU seconds since `since` (its own start value), on rank 0. */
+static void sum_cpu(MPI_Comm comm, double since, kdrt_mpi_stats *stats)
+{
+    double mine = cpu_seconds() - since, total = 0;
+    MPI_Request req;
+    if (MPI_Ireduce(&mine, &total, 1, MPI_DOUBLE, MPI_SUM, 0, comm, &req) == MPI_SUCCESS) sleepy_wait(&req);
+    stats->cpu_seconds = total;
 }
 
 static const char *mpi_message(int rc)
@@ -650,9 +669,10 @@ int kdrt_mpi_render_frames(MPI_Comm comm, const kdrt_mpi_frames *j, kdrt_mpi_sta
     s.handle_signals = true;
     s.stats = &stats;
     pthread_mutex_init(&s.lock, NULL);
-    double t0 = now();
+    double t0 = now(), cpu0 = cpu_seconds();
     int rc = schedule(comm, &s);
     stats.seconds = now() - t0;
+    if (rc != -3) sum_cpu(comm, cpu0, &stats);
     if (rank == 0) {
         for (uint32_t i = 0; i < j->count; i++) {
             stats.items_done += c.state[i] == FRAME_DONE;
@@ -864,7 +884,7 @@ int kdrt_mpi_render_image(MPI_Comm comm, const kdrt_mpi_image *j, kdrt_mpi_stats
         result = -1;
         goto out;
     }
-    double t0 = now();
+    double t0 = now(), cpu0 = cpu_seconds();
     for (uint32_t i = 0; i < n; i++) order[i] = i;
     if (j->prepass > 0) {
         if (prepass(comm, &c, cost) != 0) {
@@ -892,6 +912,7 @@ int kdrt_mpi_render_image(MPI_Comm comm, const kdrt_mpi_image *j, kdrt_mpi_stats
     int rc = schedule(comm, &s);
     pthread_mutex_destroy(&s.lock);
     stats.seconds = now() - t0;
+    if (rc == 0) sum_cpu(comm, cpu0, &stats);
     if (rc != 0) {
         result = -1;
     } else if (rank == 0) {
