@@ -118,16 +118,19 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
             const float tsplit = (n.word.split - org[axis]) * s.inv[axis];
             const uint32_t first = n.bits >> 2, sign = s.sign[axis];
             const uint32_t near = first + sign, far = first + (sign ^ 1u);
-            const float hi = tsplit + s.slack[axis], lo = tsplit - s.slack[axis];
+            const float slack = s.slack[axis];
             /* Comparisons written so that a NaN split distance (the ray lies in the plane)
-             * takes the last case and visits both children. A branch-free select was measured
-             * slower: it puts tmax on the loop's dependency chain, which prediction hides. */
-            if (hi < tmin) {
+             * takes the last case and visits both children. tmin - slack and tmax + slack do
+             * not depend on the node, so they stay off the node-to-node latency chain. A
+             * branch-free select was measured slower: it puts tmax on that chain, which branch
+             * prediction hides. */
+            if (tsplit < tmin - slack) {
                 idx = far;  /* the ray enters this cell beyond the plane */
-            } else if (lo > tmax) {
+            } else if (tsplit > tmax + slack) {
                 idx = near; /* the ray leaves this cell before the plane */
             } else {
                 if (KDRT__LIKELY(sp < KDRT__TRAVERSE_STACK)) {
+                    const float lo = tsplit - slack;
                     stack[sp].node = far;
                     stack[sp].tmin = lo > tmin ? lo : tmin;
                     stack[sp].tmax = tmax;
@@ -135,6 +138,7 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
                 } else {
                     overflow = 1; /* the brute-force pass below restores correctness */
                 }
+                const float hi = tsplit + slack;
                 tmax = hi < tmax ? hi : tmax;
                 idx = near;
             }

@@ -10,10 +10,13 @@
  *                       image)
  *       --leaks N       rays aimed at vertices and edges of the (closed) mesh for leak counts
  *                       (default 30000; 0 = skip)
+ *       --cost-traversal F, --cost-intersect F, --empty-bonus F
+ *                       build options other than kdrt_build_options_init's
  *       --no-embree     do not compare with Embree
  *       --json          one JSON object per scene instead of the table
  *
- * Figures: build time, bytes per triangle, Mrays/s of closest hit (kdrt_tree_intersect) and any
+ * Figures: build time, bytes per triangle, Mrays/s (1 thread: per CPU-second of the calling
+ * thread; 2 threads: wall clock) of closest hit (kdrt_tree_intersect) and any
  * hit (kdrt_tree_occluded, on shadow rays from the primary hit points to a point light) on 1
  * and 2 threads, calling the single-ray API from an OpenMP loop ("single") and the batch API;
  * the same for both triangle tests (watertight = default, Wald projection) through the internal
@@ -58,6 +61,7 @@ static int cmp_double(const void *a, const void *b)
 typedef struct options {
     int size, runs, inside, leaks, embree, json;
     float zoom;
+    float cost_traversal, cost_intersect, empty_bonus; /* build overrides; 0 = default */
 } options;
 
 typedef struct ray_set {
@@ -300,17 +304,27 @@ static void trace(const context *c, tracer t, int any, const ray_set *s, int thr
     }
 }
 
-/* Median Mrays/s of runs timed runs after one warm-up. */
+static double thread_cpu_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Median Mrays/s of runs timed runs after one warm-up. One thread is timed by the calling
+ * thread's CPU time (every 1-thread tracer runs on the calling thread), which stays meaningful
+ * on a shared machine; two threads by wall-clock time. */
 static double measure(const context *c, tracer t, int any, const ray_set *s, int threads, int runs,
                       kdrt_hit *hits, uint8_t *occ)
 {
     double times[64];
+    double (*clock_fn)(void) = threads == 1 ? thread_cpu_now : now;
     if (runs > 64) runs = 64;
     trace(c, t, any, s, threads, hits, occ);
     for (int i = 0; i < runs; i++) {
-        double t0 = now();
+        double t0 = clock_fn();
         trace(c, t, any, s, threads, hits, occ);
-        times[i] = now() - t0;
+        times[i] = clock_fn() - t0;
     }
     qsort(times, (size_t)runs, sizeof times[0], cmp_double);
     return (double)s->n / times[runs / 2] * 1e-6;
@@ -501,6 +515,9 @@ static int bench_scene(const char *path, const options *o, int first)
     kdrt_build_options bo;
     kdrt_build_options_init(&bo);
     bo.threads = 2;
+    if (o->cost_traversal > 0) bo.cost_traversal = o->cost_traversal;
+    if (o->cost_intersect > 0) bo.cost_intersect = o->cost_intersect;
+    if (o->empty_bonus >= 0) bo.empty_bonus = o->empty_bonus;
     kdrt_tree *tree = NULL;
     t0 = now();
     if (kdrt_tree_build(scene, &bo, &tree) != KDRT_OK) {
@@ -651,20 +668,23 @@ static int bench_scene(const char *path, const options *o, int first)
 
 int main(int argc, char **argv)
 {
-    options o = {512, 5, 0, 30000, 1, 0, 0.5f};
+    options o = {512, 5, 0, 30000, 1, 0, 0.5f, 0.0f, 0.0f, -1.0f};
     int nfiles = 0, status = 0;
     const char *files[256];
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--size") && i + 1 < argc) o.size = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--runs") && i + 1 < argc) o.runs = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--leaks") && i + 1 < argc) o.leaks = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--cost-traversal") && i + 1 < argc) o.cost_traversal = (float)atof(argv[++i]);
+        else if (!strcmp(argv[i], "--cost-intersect") && i + 1 < argc) o.cost_intersect = (float)atof(argv[++i]);
+        else if (!strcmp(argv[i], "--empty-bonus") && i + 1 < argc) o.empty_bonus = (float)atof(argv[++i]);
         else if (!strcmp(argv[i], "--zoom") && i + 1 < argc) o.zoom = (float)atof(argv[++i]);
         else if (!strcmp(argv[i], "--view") && i + 1 < argc) o.inside = !strcmp(argv[++i], "inside");
         else if (!strcmp(argv[i], "--no-embree")) o.embree = 0;
         else if (!strcmp(argv[i], "--json")) o.json = 1;
         else if (argv[i][0] == '-') {
             fprintf(stderr, "usage: bench_rays [--size N] [--runs N] [--view outside|inside] [--zoom F] [--leaks N] "
-                            "[--no-embree] [--json] SCENE.obj ...\n");
+                            "[--cost-traversal F] [--cost-intersect F] [--empty-bonus F] [--no-embree] [--json] SCENE.obj ...\n");
             return 2;
         } else if (nfiles < 256) files[nfiles++] = argv[i];
     }
