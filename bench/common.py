@@ -51,7 +51,8 @@ def setup_scene(kdrt, name, camera_bounds=None, size=512):
     c = [0.5 * (lo[i] + hi[i]) for i in range(3)]
     ext = max(hi[i] - lo[i] for i in range(3))
     room = name == "showcase"
-    desc = {"scene": name, "file": SCENE_FILES.get(name, name), "triangles": info.triangle_count}
+    desc = {"scene": name, "file": SCENE_FILES.get(name, name), "triangles": info.triangle_count,
+            "bounds": [lo, hi]}
     if info.material_count == 0:
         mi = scene.add_material(name="mirror-floor", illum=3, diffuse=(0.4, 0.4, 0.4),
                                 specular=(0.5, 0.5, 0.5), reflectivity=0.5)
@@ -75,7 +76,7 @@ def setup_scene(kdrt, name, camera_bounds=None, size=512):
                              fov=45, width=size, height=size)
         b = camera_bounds or (lo, hi)
         camera.fit(b[0], b[1])
-        desc["camera"] = "fitted to the box %s" % ("of " + camera_bounds_name(camera_bounds)
+        desc["camera"] = "fitted to the box " + (camera_bounds_name(camera_bounds)
                                                  if camera_bounds else "of the object")
     return scene, camera, desc
 
