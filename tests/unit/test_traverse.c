@@ -624,6 +624,56 @@ static void test_split_plane_rays(void **state)
     kdrt_scene_release(scene);
 }
 
+/* A hand-built chain deeper than the traversal stack: every level pushes its far child, so
+ * entries beyond KDRT__TRAVERSE_STACK are dropped and the brute-force fallback must still find
+ * the only triangle, which sits in one of the dropped leaves. */
+static void test_stack_overflow_fallback(void **state)
+{
+    (void)state;
+    enum { D = KDRT__TRAVERSE_STACK + 6 };
+    static const float p[] = {3.5f, -1, -1, 3.5f, 1, -1, 3.5f, 0, 1};
+    static const uint32_t f[] = {0, 1, 2};
+    kdrt_scene *scene = scene_from(p, 3, f, 1);
+    kdrt__node nodes[2 * D + 2];
+    uint32_t ref = 0;
+    /* inner node k at 2k splits x at D - k; its left child is the next level, its right child
+     * (2k + 3) a leaf for x in [D - k, D - k + 1]; only the leaf of [3, 4] holds the triangle */
+    nodes[1] = kdrt__make_leaf(0, 0);
+    for (uint32_t k = 0; k < D; k++) {
+        nodes[2 * k] = kdrt__make_inner(0, (float)(D - k), 2 * k + 2);
+        nodes[2 * k + 3] = kdrt__make_leaf(0, D - k == 3 ? 1u : 0u);
+    }
+    nodes[2 * D] = kdrt__make_leaf(0, 0);
+    kdrt_tree tree;
+    memset(&tree, 0, sizeof tree);
+    tree.scene = scene;
+    tree.bounds_min[0] = 0, tree.bounds_min[1] = -1, tree.bounds_min[2] = -1;
+    tree.bounds_max[0] = D + 1, tree.bounds_max[1] = 1, tree.bounds_max[2] = 1;
+    tree.nodes = nodes;
+    tree.node_count = 2 * D + 2;
+    tree.leaf_refs = &ref;
+    tree.leaf_ref_count = 1;
+    tree.triangle_count = 1;
+    kdrt__tri *tris = NULL;
+    assert_int_equal(kdrt__tris_build(scene, &tris), KDRT_OK);
+    tree.tris = tris;
+    kdrt_ray ray = {{0.5f, 0.0f, 0.0f}, 0.0f, {1.0f, 0.0f, 0.0f}, INFINITY};
+    kdrt_hit hit;
+    int32_t occ = 0;
+    assert_int_equal(kdrt_tree_intersect(&tree, &ray, &hit), KDRT_OK);
+    assert_int_equal(hit.prim, 0);
+    assert_true(hit.t == 3.0f);
+    assert_int_equal(kdrt_tree_occluded(&tree, &ray, &occ), KDRT_OK);
+    assert_int_equal(occ, 1);
+    ray.tfar = 2.5f;
+    assert_int_equal(kdrt_tree_intersect(&tree, &ray, &hit), KDRT_OK);
+    assert_int_equal(hit.prim, KDRT_INVALID_ID);
+    assert_int_equal(kdrt_tree_occluded(&tree, &ray, &occ), KDRT_OK);
+    assert_int_equal(occ, 0);
+    kdrt__aligned_free(tris);
+    kdrt_scene_release(scene);
+}
+
 static void test_degenerate_rays(void **state)
 {
     (void)state;
@@ -917,6 +967,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_single_leaf_and_median_trees),
         cmocka_unit_test(test_split_plane_rays),
+        cmocka_unit_test(test_stack_overflow_fallback),
         cmocka_unit_test(test_degenerate_rays),
         cmocka_unit_test(test_arguments_and_empty_tree),
         cmocka_unit_test(test_batches),
