@@ -4,19 +4,30 @@
 #include <math.h>
 #include <string.h>
 
-/* Defaults, chosen by measurement (tools-less: tests/unit/test_build.c builds the trees; the
- * figures and the command are in BENCHMARKS.md, "Build options"):
- * see the comment block in kdrt_build_options_init below. */
+/* Defaults, chosen by measurement (single thread, closest-hit primary rays of a 256x256 pinhole
+ * camera looking down -z at the whole object, min of 7 runs of thread CPU time, the watertight
+ * test and the stack traversal of lib/kdtree/traverse.c; machine shared with other jobs, so
+ * differences below ~5% are noise). C_T = 1; Mrays/s (nodes, refs) per C_I, empty bonus 0.1:
+ *
+ *   C_I         0.3          0.45         0.6          0.8          1.0          1.5
+ *   bunny      3.54 ( 71k)  3.53 (131k)  3.54 (208k)  3.45 (315k)  3.39 (409k)  3.30 (643k)
+ *   dragon     3.15 ( 97k)  3.29 (167k)  3.26 (250k)  3.16 (374k)  3.07 (493k)  2.96 (755k)
+ *   sibenik    7.86 ( 60k)  8.38 (103k)  8.60 (152k)  8.95 (216k)
+ *
+ * and per empty bonus at C_I = 1: 0.0 / 0.1 / 0.2 / 0.3 give 3.41 / 3.42 / 3.26 / 3.10 (bunny)
+ * and 3.05 / 3.14 / 2.98 / 2.88 (dragon); 0.5 collapses the tree (sliver cuts of empty space
+ * beat real splits and use up the depth budget: 78k nodes, SAH +50%). Rays are flat for C_I in
+ * [0.45, 1.0]; the larger values only cost build time (1.0 builds 2x the nodes of 0.6), so:
+ * C_T = 1, C_I = 0.6, bonus 0.1. Larger C_I suits architectural scenes a little better. */
 void kdrt_build_options_init(kdrt_build_options *o)
 {
     if (!o) return;
     memset(o, 0, sizeof *o);
-    /* Measured on bunny (69k) and dragon (100k), see BENCHMARKS.md "Build options". */
     o->cost_traversal = 1.0f;
-    o->cost_intersect = 1.5f;
-    o->empty_bonus = 0.2f;
-    o->max_depth = 0;
-    o->min_leaf_size = 0;
+    o->cost_intersect = 0.6f;
+    o->empty_bonus = 0.1f;
+    o->max_depth = 0;     /* automatic: 8 + 1.3 log2 N */
+    o->min_leaf_size = 0; /* the SAH alone decides */
     o->threads = 0;
     o->progress = NULL;
     o->progress_user = NULL;

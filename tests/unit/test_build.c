@@ -176,7 +176,7 @@ static void walk(walker *w, uint32_t index, double lo[3], double hi[3], uint32_t
         w->r.leaves++;
         w->r.empty += count == 0;
         if (depth > w->r.max_depth) w->r.max_depth = depth;
-        w->r.sah += t->options.cost_intersect * count * rel;
+        w->r.sah += (double)t->options.cost_intersect * count * rel;
         /* leaves tile the reference array in depth-first order */
         if (count) assert_int_equal(first, w->next_ref);
         w->next_ref += count;
@@ -200,7 +200,7 @@ static void walk(walker *w, uint32_t index, double lo[3], double hi[3], uint32_t
     assert_true(split >= lo[axis] && split <= hi[axis]); /* never outside the voxel */
     assert_true(child + 1 < t->node_count);
     assert_true(child > index); /* children after their parent */
-    w->r.sah += t->options.cost_traversal * rel;
+    w->r.sah += (double)t->options.cost_traversal * rel;
     double lhi[3], rlo[3];
     memcpy(lhi, hi, sizeof lhi);
     memcpy(rlo, lo, sizeof rlo);
