@@ -36,3 +36,10 @@ test('stress-slow', executable('test_stress_slow', ['../unit/test_stress.c', '..
     dependencies: [kdrt_internal_dep, cmocka_dep],
     include_directories: [inc_public, inc_lib]),
   suite: 'slow', env: stress_env, timeout: 1800)
+
+# The bad-input table through kdrender and kdbuild (docs/bad-input.md).
+if is_variable('kdrender_exe') and is_variable('kdbuild_exe')
+  test('badinput-cli', find_program('sh'),
+    args: [files('test_badinput_cli.sh'), kdrender_exe, kdbuild_exe, enospc_shim],
+    suite: 'cli', env: test_env, timeout: 300)
+endif
