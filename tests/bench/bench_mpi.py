@@ -33,7 +33,7 @@ def best(tool, ranks, args, repeat, tmp, frames):
     for k in range(repeat):
         out = os.path.join(tmp, "r%d_%d" % (ranks, k))
         os.makedirs(out, exist_ok=True)
-        cmd = ["mpirun", "--oversubscribe", "-np", str(ranks), tool] + args + [
+        cmd = ["mpirun", "--oversubscribe", "--bind-to", "none", "-np", str(ranks), tool] + args + [
             "-o", os.path.join(out, "f.ppm"), "--json"]
         if frames:
             cmd += ["--force"]
@@ -71,25 +71,32 @@ def main():
             print("\n### %s: %s\n" % (mode, " ".join(extra)))
             print("| ranks | cores used | wall s | speed-up | efficiency (per rank) | "
                   "efficiency (per core) | bytes/item | control bytes/item | messages | "
-                  "rank-0 service us/msg | worker idle ms/item | pre-pass s | items per rank |")
-            print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
-            base = None
+                  "rank-0 service us/msg | worker idle ms/item | pre-pass s | CPU s (all ranks) | "
+                  "CPU efficiency | items per rank |")
+            print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+            base = cpu_base = None
             for r in ranks:
                 j = best(tool, r, common + extra, a.repeat, tmp, mode == "frames")
                 base = base or j["seconds"] * ranks[0]
+                cpu_base = cpu_base or j["cpu_seconds"]
                 used = r * a.threads
                 speed = base / j["seconds"]
                 over = " (oversubscribed %dx)" % (used // cores) if used > cores else ""
                 print("| %d | %d%s | %.3f | %.2f | %.0f%% | %.0f%% | %.0f | %.0f | %d | %.1f | %.2f |"
-                      " %.3f | %s |" % (
+                      " %.3f | %.3f | %.0f%% | %s |" % (
                           r, min(used, cores), over, j["seconds"], speed, 100 * speed / r,
                           100 * speed / min(used, cores) * a.threads, j["bytes_per_item"],
                           j["control_bytes_per_item"], j["messages"],
                           1e6 * j["serve_seconds"] / max(1, j["messages"] / 2),
                           1e3 * j["wait_seconds"] / max(1, j["items_done"]),
-                          j["prepass_seconds"], ",".join(map(str, j["per_rank_items"]))))
-            print("\nrender seconds per item (sum over ranks / items, last run): %.4f; items %d"
-                  % (j["render_seconds"] / max(1, j["items_done"]), j["items_done"]))
+                          j["prepass_seconds"], j["cpu_seconds"], 100 * cpu_base / j["cpu_seconds"],
+                          ",".join(map(str, j["per_rank_items"]))))
+            print("\nlast run: %d items; render seconds per item (sum over ranks / items) %.4f;"
+                  " CPU seconds per item %.4f; pixels per item %d; rank 0 image write %.3f s"
+                  % (j["items_done"], j["render_seconds"] / max(1, j["items_done"]),
+                     j["cpu_seconds"] / max(1, j["items_done"]),
+                     j["width"] * j["height"] // max(1, j["items_done"]) if mode == "image"
+                     else j["width"] * j["height"], j["write_seconds"]))
 
 
 if __name__ == "__main__":

@@ -388,12 +388,12 @@ int main(int argc, char **argv)
         printf("{\"mode\": \"%s\", \"ranks\": %d, \"threads_per_rank\": %d, \"width\": %ld, \"height\": %ld,"
                " \"items\": %u, \"items_done\": %u, \"items_skipped\": %u, \"items_failed\": %u,"
                " \"load_seconds\": %.6f, \"seconds\": %.6f, \"prepass_seconds\": %.6f,"
-               " \"render_seconds\": %.6f, \"wait_seconds\": %.6f, \"serve_seconds\": %.6f, \"cpu_seconds\": %.6f, \"rays\": %llu, \"messages\": %llu, \"bytes\": %llu,"
+               " \"render_seconds\": %.6f, \"wait_seconds\": %.6f, \"serve_seconds\": %.6f, \"cpu_seconds\": %.6f, \"write_seconds\": %.6f, \"rays\": %llu, \"messages\": %llu, \"bytes\": %llu,"
                " \"result_bytes\": %llu, \"bytes_per_item\": %.1f, \"control_bytes_per_item\": %.1f,"
                " \"per_rank_items\": [",
                frames > 0 ? "frames" : "image", size, opt.threads, width, height, st.items, st.items_done,
                st.items_skipped, st.items_failed, t_load, st.seconds, st.prepass_seconds, st.render_seconds,
-               st.wait_seconds, st.serve_seconds, st.cpu_seconds,
+               st.wait_seconds, st.serve_seconds, st.cpu_seconds, st.write_seconds,
                (unsigned long long)st.rays, (unsigned long long)st.messages, (unsigned long long)st.bytes,
                (unsigned long long)st.result_bytes, (double)st.bytes / items,
                (double)(st.bytes - st.result_bytes) / items);

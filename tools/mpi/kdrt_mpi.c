@@ -12,8 +12,8 @@
  *
  * Waiting: Open MPI's blocking calls poll the network at 100% CPU. On an oversubscribed node (and
  * on rank 0, whose renderer thread shares the cores with the serving thread) that steals time
- * from rendering, so every wait here is MPI_Iprobe/MPI_Test plus a short sleep (50 us), which
- * costs at most that much latency per message (measured in docs/mpi-benchmark.md). */
+ * from rendering, so every wait here is MPI_Iprobe/MPI_Test plus a sleep that backs off from
+ * 20 us to 1 ms while idle (see backoff(); measured in docs/mpi-benchmark.md). */
 #include "kdrt_mpi.h"
 
 #include <errno.h>
@@ -31,7 +31,8 @@
 
 enum { TAG_RESULT = 11, TAG_ASSIGN = 12 };
 #define NO_ITEM 0xffffffffu
-#define POLL_NS 50000L
+#define POLL_MIN_NS 20000L
+#define POLL_MAX_NS 1000000L
 
 typedef struct result_header {
     uint32_t item;
@@ -82,20 +83,27 @@ static double cpu_seconds(void)
            1e-6 * (double)ru.ru_stime.tv_usec;
 }
 
-static void nap(void)
+/* Sleep between polls, backing off from 20 us to 1 ms while nothing arrives: each MPI_Iprobe
+ * runs Open MPI's progress engine, and polling every 50 us cost rank 0's serving thread 70% of a
+ * core (measured), stolen from the renderer thread beside it. *idle_ns is reset by the caller
+ * when a message arrives. A message waits at most 1 ms, hidden by prefetching for tiles. */
+static void backoff(long *idle_ns)
 {
-    struct timespec ts = {0, POLL_NS};
+    struct timespec ts = {0, *idle_ns};
     nanosleep(&ts, NULL);
+    *idle_ns = *idle_ns * 2 > POLL_MAX_NS ? POLL_MAX_NS : *idle_ns * 2;
 }
+
 
 /* Wait for a request without spinning (see the file comment). */
 static int sleepy_wait(MPI_Request *req)
 {
     int flag = 0;
+    long idle_ns = POLL_MIN_NS;
     for (;;) {
         int rc = MPI_Test(req, &flag, MPI_STATUS_IGNORE);
         if (rc != MPI_SUCCESS || flag) return rc;
-        nap();
+        backoff(&idle_ns);
     }
 }
 
@@ -279,6 +287,7 @@ static int schedule_master(MPI_Comm comm, sched *s)
     bool have_thread = pthread_create(&thread, NULL, local_worker, s) == 0;
     if (!have_thread) fprintf(stderr, "kdrender-mpi: rank 0 renders nothing (no thread)\n");
     int result = 0;
+    long idle_ns = POLL_MIN_NS;
     for (;;) {
         if (g_signal) {
             result = -3;
@@ -301,9 +310,10 @@ static int schedule_master(MPI_Comm comm, sched *s)
             break;
         }
         if (!flag) {
-            nap();
+            backoff(&idle_ns);
             continue;
         }
+        idle_ns = POLL_MIN_NS;
         double t_serve = now();
         int count = 0, src = st.MPI_SOURCE;
         MPI_Get_count(&st, MPI_BYTE, &count);
@@ -375,13 +385,14 @@ static int schedule_worker(MPI_Comm comm, sched *s)
         double t_wait = now();
         bool starved = queued == 0;
         /* Collect answers: wait when there is nothing to do, else just drain what has come. */
+        long idle_ns = POLL_MIN_NS;
         while (outstanding > 0) {
             int flag = 0;
             rc = MPI_Iprobe(0, TAG_ASSIGN, comm, &flag, MPI_STATUS_IGNORE);
             if (rc != MPI_SUCCESS) break;
             if (!flag) {
                 if (queued > 0) break;
-                nap();
+                backoff(&idle_ns);
                 continue;
             }
             uint32_t item;
@@ -921,9 +932,13 @@ int kdrt_mpi_render_image(MPI_Comm comm, const kdrt_mpi_image *j, kdrt_mpi_stats
         if (c.failed) {
             set_error("%d tile(s) failed, first: %s", c.failed, c.failure);
             result = 1;
-        } else if (j->output && kdrt_image_write(j->output, c.image, c.width, c.height, KDRT_IMAGE_AUTO) != KDRT_OK) {
-            set_error("%s", kdrt_last_error());
-            result = -2;
+        } else if (j->output) {
+            double tw = now();
+            if (kdrt_image_write(j->output, c.image, c.width, c.height, KDRT_IMAGE_AUTO) != KDRT_OK) {
+                set_error("%s", kdrt_last_error());
+                result = -2;
+            }
+            stats.write_seconds = now() - tw;
         }
     }
     sleepy_barrier(comm);

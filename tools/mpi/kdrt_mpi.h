@@ -52,6 +52,7 @@ typedef struct kdrt_mpi_stats {
                                   wait of each worker, from its start, is included) */
     double serve_seconds;      /* rank 0's main thread: receiving, bookkeeping, answering */
     double cpu_seconds;        /* sum over ranks of CPU time (user + system) of the run */
+    double write_seconds;      /* image: rank 0 writing the gathered image (after `seconds`) */
     uint64_t rays;             /* all rays of the run */
     int ranks;
     uint32_t per_rank_items[256]; /* items rendered by rank r (r < 256) */
