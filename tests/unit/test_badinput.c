@@ -524,7 +524,10 @@ static void test_huge_lines_fifo(void **state)
     assert_true(f.written < four_gb); /* the reader stopped early */
     print_message("4 GB statement: stopped after %llu MiB, RSS at most %ld kB\n",
                   (unsigned long long)(f.written >> 20), f.max_rss_kb);
-    assert_true(f.max_rss_kb - before < (long)(KDRT__TEXT_MAX_LINE / 1024) + 64 * 1024);
+    /* The buffer grows by doubling to the limit; a realloc may hold old and new copies at once
+     * (and AddressSanitizer keeps freed blocks in quarantine): at most about 3 limits, far below
+     * the 4 GB that buffering the line whole would take. */
+    assert_true(f.max_rss_kb - before < 3 * (long)(KDRT__TEXT_MAX_LINE / 1024) + 64 * 1024);
     unlink(f.path);
 }
 
