@@ -551,6 +551,24 @@ static event *alloc_events(scratch *s, bool use_arena, size_t count, void **owne
 static void merge_into(event *dst, uint32_t na, const event *b, uint32_t nb)
 {
     uint32_t i = na, j = nb, w = na + nb;
+    if ((uint64_t)nb * 16 < na) {
+        /* few new events in a long run (the usual case): find each one's place by binary
+         * search and move the run's blocks between them with memmove */
+        while (j > 0) {
+            const event y = b[j - 1];
+            uint32_t lo = 0, hi = i; /* first position in dst[0..i) holding a key > y */
+            while (lo < hi) {
+                const uint32_t mid = lo + (hi - lo) / 2;
+                if (dst[mid] > y) hi = mid;
+                else lo = mid + 1;
+            }
+            memmove(dst + lo + j, dst + lo, (size_t)(i - lo) * sizeof *dst);
+            dst[lo + j - 1] = y;
+            i = lo;
+            j--;
+        }
+        return;
+    }
     while (j > 0 && i > 0) {
         const event x = dst[i - 1], y = b[j - 1];
         const bool take_run = x > y;
