@@ -13,3 +13,12 @@ endforeach
 if not get_option('mpi').disabled()
   subdir('mpi')
 endif
+
+# kdview: the interactive viewer, only with GLFW and OpenGL (option 'viewer').
+glfw_dep = dependency('glfw3', required: get_option('viewer'))
+gl_dep = dependency('gl', required: get_option('viewer'))
+if glfw_dep.found() and gl_dep.found() and not get_option('viewer').disabled() and fs.exists('kdview.c')
+  kdview_exe = executable('kdview', ['kdview.c', 'cli.c'],
+    dependencies: [kdrt_dep, m_dep, thread_dep, glfw_dep, gl_dep],
+    install: true)
+endif

@@ -1,0 +1,863 @@
+/* kdview - interactive progressive ray tracing viewer (GLFW + OpenGL), after the original
+ * design's visual mode (thesis sec. 2.3 and appendix D): the image appears at once from a coarse
+ * grid and sharpens while the camera is still; any camera change restarts the render job, which
+ * drops the stale frame's work. Each finished full-quality frame is saved as a numbered PNG.
+ *
+ * Threads: the main thread owns the window, the camera and the scene; the job's callback (on a
+ * worker thread) only copies the reported image into `shared` under its mutex and wakes the
+ * main loop with glfwPostEmptyEvent(), which GLFW allows from any thread.
+ *
+ * Public header only (plus tools/cli.h). */
+#include "cli.h"
+#include "kdrt.h"
+
+#include <GLFW/glfw3.h>
+
+#include <errno.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
+#include <time.h>
+
+enum { EXIT_USAGE = 1, EXIT_INPUT = 2, EXIT_OUTPUT = 3, EXIT_OTHER = 5 };
+
+#define MAX_LIGHTS 64
+#define TILT_DEG 5.0f
+#define ORBIT_DEG 10.0f
+#define ZOOM_FACTOR 1.15f
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: kdview INPUT(.obj|.obj.gz|.kdtree) [options]\n"
+            "\n"
+            "Interactive progressive ray tracing: a coarse interpolated image at once, refined\n"
+            "16 -> 8 -> 4 -> 2 -> 1 while the camera is still.\n"
+            "\n"
+            "window and camera (default: --view fit):\n"
+            "  --size WxH               image and window size (default 512x512)\n"
+            "  --eye X,Y,Z --look-at X,Y,Z --up X,Y,Z --fov DEG   as kdrender\n"
+            "  --view fit               fit the scene in view (default)\n"
+            "  --orbit YAW,PITCH        orbit the start camera (degrees)\n"
+            "lights and rendering (as kdrender):\n"
+            "  --light point:X,Y,Z[:R,G,B[:I]] | spot:X,Y,Z:DX,DY,DZ[:DEG[:R,G,B[:I]]]\n"
+            "          | area:X,Y,Z:UX,UY,UZ:VX,VY,VZ[:R,G,B[:I]]   (repeatable)\n"
+            "  --attenuation A,B,C  --area-samples N  --max-depth N  --no-shadows\n"
+            "  --ambient R,G,B  --background R,G,B  --aa off|adaptive  --threads N\n"
+            "  --grid N                 first grid spacing, a power of two (default 32)\n"
+            "  --interpolation bilinear|thesis   (default bilinear)\n"
+            "frames:\n"
+            "  --out-dir DIR            where finished frames are saved (default .)\n"
+            "  --prefix NAME            file names NAME_0001.png, ... (default scene)\n"
+            "  --no-save                do not save frames\n"
+            "scripting (headless use, e.g. under xvfb-run):\n"
+            "  --keys SEQ               press these keys one after another, then quit once the\n"
+            "                           last frame has finished; '.' waits for the current frame\n"
+            "                           to finish, ' ' is ignored, 'q' quits\n"
+            "  --keys-file FILE         read the key sequence from FILE ('-' for stdin)\n"
+            "  --key-delay MS           pause between scripted keys (default 50)\n"
+            "  --print-camera           print the final camera on exit\n"
+            "  -q, --quiet              no per-frame lines on stdout\n"
+            "  -h, --help\n"
+            "\n"
+            "keys: w/s/a/d tilt, z/x zoom in/out, 8/5/4/6 or arrows orbit (mouse drag too),\n"
+            "i adaptive supersampling on/off, o progressive on/off, p next surface preset,\n"
+            "l add a random light, k remove the last added light, g random background,\n"
+            "h help, q or Esc quit.\n"
+            "\n"
+            "exit status: 0 ok, 1 usage error, 2 input error, 3 output error, 5 other failure\n");
+}
+
+static const char *help_text =
+    "kdview keys:\n"
+    "  w/s/a/d   tilt the view up/down/left/right\n"
+    "  z/x       zoom in/out\n"
+    "  8/5/4/6   orbit up/down/left/right (also arrow keys, mouse drag)\n"
+    "  i         adaptive supersampling on/off\n"
+    "  o         progressive rendering on/off\n"
+    "  p         next predefined surface\n"
+    "  l / k     add a random light / remove the last added light\n"
+    "  g         random background colour\n"
+    "  h         this help;  q, Esc: quit\n";
+
+/* ---- argument helpers ---- */
+
+static bool parse_floats(const char *s, float *out, int n)
+{
+    const char *p = s;
+    for (int i = 0; i < n; i++) {
+        char buf[64];
+        const char *end = strchr(p, ',');
+        size_t len = end ? (size_t)(end - p) : strlen(p);
+        if (len == 0 || len >= sizeof buf || (i + 1 < n) != (end != NULL)) return false;
+        memcpy(buf, p, len);
+        buf[len] = '\0';
+        if (!cli_parse_float(buf, -1e30f, 1e30f, &out[i])) return false;
+        p = end ? end + 1 : p + len;
+    }
+    return true;
+}
+
+/* "kind:a:b:..." as kdrender --light. */
+static bool parse_light(const char *spec, kdrt_light *l)
+{
+    char buf[512];
+    if (strlen(spec) >= sizeof buf) return false;
+    strcpy(buf, spec);
+    char *f[8], *save = NULL;
+    int n = 0;
+    for (char *t = strtok_r(buf, ":", &save); t && n < 8; t = strtok_r(NULL, ":", &save)) f[n++] = t;
+    if (n < 2) return false;
+    kdrt_light_init(l);
+    int next;
+    if (!strcmp(f[0], "point")) {
+        l->type = KDRT_LIGHT_POINT;
+        if (!parse_floats(f[1], l->position, 3)) return false;
+        next = 2;
+    } else if (!strcmp(f[0], "spot")) {
+        l->type = KDRT_LIGHT_SPOT;
+        if (n < 3 || !parse_floats(f[1], l->position, 3) || !parse_floats(f[2], l->direction, 3)) return false;
+        next = 3;
+        float deg;
+        if (n > next && cli_parse_float(f[next], 0.01f, 90.0f, &deg) && strchr(f[next], ',') == NULL) {
+            l->cone_angle = deg * 3.14159265f / 180.0f;
+            next++;
+        }
+    } else if (!strcmp(f[0], "area")) {
+        l->type = KDRT_LIGHT_AREA;
+        if (n < 4 || !parse_floats(f[1], l->position, 3) || !parse_floats(f[2], l->edge_u, 3) ||
+            !parse_floats(f[3], l->edge_v, 3))
+            return false;
+        next = 4;
+    } else {
+        return false;
+    }
+    if (n > next && !parse_floats(f[next++], l->color, 3)) return false;
+    if (n > next && !cli_parse_float(f[next++], 0.0f, 1e30f, &l->intensity)) return false;
+    return n == next;
+}
+
+static bool ends_with(const char *s, const char *suffix)
+{
+    size_t a = strlen(s), b = strlen(suffix);
+    return a >= b && !strcasecmp(s + a - b, suffix);
+}
+
+/* ---- state shared with the job's callback ---- */
+
+typedef struct shared {
+    pthread_mutex_t mu;
+    uint32_t w, h;
+    float *display;          /* latest reported image */
+    bool display_dirty;
+    float *final_image;      /* latest full-quality image, to be saved */
+    bool final_pending;
+    kdrt_job_progress last;  /* rgb not valid outside the callback */
+    uint32_t want_frame;     /* job frame number of the current camera/options */
+    bool frame_done;         /* frame want_frame has delivered its final image */
+    uint32_t frames_final;
+} shared;
+
+static int on_progress(void *user, const kdrt_job_progress *p)
+{
+    shared *sh = user;
+    size_t n = (size_t)p->width * p->height * 3;
+    pthread_mutex_lock(&sh->mu);
+    if (p->width == sh->w && p->height == sh->h) {
+        memcpy(sh->display, p->rgb, n * sizeof(float));
+        sh->display_dirty = true;
+        if (p->final) {
+            memcpy(sh->final_image, p->rgb, n * sizeof(float));
+            sh->final_pending = true;
+            if (p->frame == sh->want_frame) sh->frame_done = true;
+            sh->frames_final++;
+        }
+        sh->last = *p;
+        sh->last.rgb = NULL;
+    }
+    pthread_mutex_unlock(&sh->mu);
+    glfwPostEmptyEvent();
+    return 0;
+}
+
+/* ---- the viewer ---- */
+
+typedef struct material_preset {
+    const char *name;
+    float diffuse[3], specular[3];
+    float shininess, reflectivity, transparency, ior;
+    int32_t illum;
+} material_preset;
+
+/* Predefined surfaces applied to every material ('p'); index 0 restores the scene's own. */
+static const material_preset presets[] = {
+    {"scene materials", {0}, {0}, 0, 0, 0, 0, 0},
+    {"matte clay", {0.75f, 0.55f, 0.45f}, {0, 0, 0}, 1, 0, 0, 1, 1},
+    {"shiny plastic", {0.2f, 0.35f, 0.8f}, {0.6f, 0.6f, 0.6f}, 80, 0, 0, 1, 2},
+    {"chrome", {0.1f, 0.1f, 0.1f}, {0.9f, 0.9f, 0.9f}, 200, 0.85f, 0, 1, 3},
+    {"gold", {0.35f, 0.25f, 0.05f}, {1.0f, 0.8f, 0.3f}, 120, 0.6f, 0, 1, 3},
+    {"glass", {0.05f, 0.05f, 0.05f}, {0.8f, 0.8f, 0.8f}, 150, 0.1f, 0.9f, 1.5f, 7},
+};
+#define PRESET_COUNT (sizeof presets / sizeof presets[0])
+
+typedef struct viewer {
+    kdrt_tree *tree;
+    kdrt_scene *scene;
+    kdrt_camera *camera;
+    kdrt_job *job;
+    kdrt_job_options opt;
+    shared sh;
+    GLFWwindow *window;
+    GLuint texture;
+    unsigned char *pixels;   /* 8-bit sRGB for the texture */
+    unsigned char srgb[4096];
+
+    uint32_t material_count;
+    kdrt_material *original_materials;
+    size_t preset;
+    uint32_t base_lights, added_lights;
+    float scene_min[3], scene_max[3];
+    uint64_t rng;
+
+    bool save;
+    const char *out_dir, *prefix;
+    uint32_t saved;
+    bool quiet;
+    bool drag;
+    double drag_x, drag_y;
+    double frame_start;
+    int exit_code;
+} viewer;
+
+static double uniform(viewer *v)
+{
+    v->rng = v->rng * 6364136223846793005ull + 1442695040888963407ull;
+    return (double)(v->rng >> 11) * (1.0 / 9007199254740992.0);
+}
+
+static void srgb_table(unsigned char *t)
+{
+    for (int i = 0; i < 4096; i++) {
+        double x = (i + 0.5) / 4096.0;
+        double y = x <= 0.0031308 ? 12.92 * x : 1.055 * pow(x, 1.0 / 2.4) - 0.055;
+        t[i] = (unsigned char)lrint(y * 255.0);
+    }
+}
+
+static void restart(viewer *v)
+{
+    /* The job numbers its frames 1, 2, ... per restart; a late final report of the previous
+     * frame is still saved but does not count as this frame's. */
+    pthread_mutex_lock(&v->sh.mu);
+    v->sh.frame_done = false;
+    v->sh.want_frame++;
+    pthread_mutex_unlock(&v->sh.mu);
+    v->frame_start = cli_now();
+    if (kdrt_job_restart(v->job, v->camera, &v->opt) != KDRT_OK) {
+        fprintf(stderr, "kdview: restart: %s\n", kdrt_last_error());
+        v->exit_code = EXIT_OTHER;
+        glfwSetWindowShouldClose(v->window, 1);
+    }
+}
+
+/* Scene edits are allowed only while no frame reads the scene. */
+static void pause_job(viewer *v)
+{
+    kdrt_job_cancel(v->job);
+    (void)kdrt_job_wait(v->job);
+}
+
+static void apply_preset(viewer *v)
+{
+    if (v->material_count == 0) {
+        /* triangles without a material use the library's default, which has no setter */
+        if (!v->quiet) printf("surface presets: the scene has no materials\n");
+        return;
+    }
+    pause_job(v);
+    const material_preset *p = &presets[v->preset];
+    for (uint32_t m = 0; m < v->material_count; m++) {
+        kdrt_material mat = v->original_materials[m];
+        if (v->preset != 0) {
+            memcpy(mat.diffuse, p->diffuse, sizeof mat.diffuse);
+            memcpy(mat.specular, p->specular, sizeof mat.specular);
+            memset(mat.ambient, 0, sizeof mat.ambient);
+            mat.shininess = p->shininess;
+            mat.reflectivity = p->reflectivity;
+            mat.transparency = p->transparency;
+            mat.ior = p->ior;
+            mat.illum = p->illum;
+            /* emission kept: emissive panels stay lights */
+        }
+        kdrt_scene_set_material(v->scene, m, &mat);
+    }
+    if (!v->quiet) printf("surface: %s\n", p->name);
+    restart(v);
+}
+
+static void add_random_light(viewer *v)
+{
+    if (v->added_lights >= MAX_LIGHTS) return;
+    pause_job(v);
+    kdrt_light l;
+    kdrt_light_init(&l);
+    for (int i = 0; i < 3; i++) {
+        float ext = v->scene_max[i] - v->scene_min[i];
+        l.position[i] = v->scene_min[i] + (float)(uniform(v) * 1.6 - 0.3) * ext;
+        l.color[i] = (float)(0.3 + 0.7 * uniform(v));
+    }
+    l.position[1] = v->scene_max[1] + 0.3f * (v->scene_max[1] - v->scene_min[1]);
+    if (kdrt_scene_add_light(v->scene, &l, NULL) == KDRT_OK) {
+        v->added_lights++;
+        if (!v->quiet)
+            printf("light %u at %.3g,%.3g,%.3g colour %.2f,%.2f,%.2f\n", v->added_lights, l.position[0],
+                   l.position[1], l.position[2], l.color[0], l.color[1], l.color[2]);
+    }
+    restart(v);
+}
+
+static void remove_light(viewer *v)
+{
+    if (v->added_lights == 0) return;
+    pause_job(v);
+    kdrt_scene_remove_light(v->scene, v->base_lights + v->added_lights - 1);
+    v->added_lights--;
+    if (!v->quiet) printf("removed light, %u added lights left\n", v->added_lights);
+    restart(v);
+}
+
+static void camera_op(viewer *v, char op)
+{
+    kdrt_status s = KDRT_OK;
+    switch (op) {
+    case 'w': s = kdrt_camera_tilt(v->camera, KDRT_DIRECTION_UP, TILT_DEG); break;
+    case 's': s = kdrt_camera_tilt(v->camera, KDRT_DIRECTION_DOWN, TILT_DEG); break;
+    case 'a': s = kdrt_camera_tilt(v->camera, KDRT_DIRECTION_LEFT, TILT_DEG); break;
+    case 'd': s = kdrt_camera_tilt(v->camera, KDRT_DIRECTION_RIGHT, TILT_DEG); break;
+    case 'z': s = kdrt_camera_zoom(v->camera, ZOOM_FACTOR); break;
+    case 'x': s = kdrt_camera_zoom(v->camera, 1.0f / ZOOM_FACTOR); break;
+    case '8': s = kdrt_camera_orbit(v->camera, NULL, KDRT_DIRECTION_UP, ORBIT_DEG); break;
+    case '5': s = kdrt_camera_orbit(v->camera, NULL, KDRT_DIRECTION_DOWN, ORBIT_DEG); break;
+    case '4': s = kdrt_camera_orbit(v->camera, NULL, KDRT_DIRECTION_LEFT, ORBIT_DEG); break;
+    case '6': s = kdrt_camera_orbit(v->camera, NULL, KDRT_DIRECTION_RIGHT, ORBIT_DEG); break;
+    default: return;
+    }
+    if (s == KDRT_OK) restart(v);   /* an invalid move (degenerate view) is ignored */
+}
+
+/* One key of the original program's set (or of a script). Returns false for quit. */
+static bool key(viewer *v, char c)
+{
+    switch (c) {
+    case 'w': case 's': case 'a': case 'd': case 'z': case 'x':
+    case '8': case '5': case '4': case '6':
+        camera_op(v, c);
+        break;
+    case 'i':
+        v->opt.render.aa_mode = v->opt.render.aa_mode == KDRT_AA_ADAPTIVE ? KDRT_AA_OFF : KDRT_AA_ADAPTIVE;
+        if (!v->quiet) printf("adaptive supersampling %s\n", v->opt.render.aa_mode ? "on" : "off");
+        restart(v);
+        break;
+    case 'o':
+        v->opt.grid_spacing = v->opt.grid_spacing > 1 ? 1 : 32;
+        if (!v->quiet) printf("progressive %s\n", v->opt.grid_spacing > 1 ? "on" : "off");
+        restart(v);
+        break;
+    case 'p':
+        v->preset = (v->preset + 1) % PRESET_COUNT;
+        apply_preset(v);
+        break;
+    case 'l': add_random_light(v); break;
+    case 'k': remove_light(v); break;
+    case 'g':
+        for (int i = 0; i < 3; i++) v->opt.render.background[i] = (float)uniform(v);
+        restart(v);
+        break;
+    case 'h': fputs(help_text, stdout); fflush(stdout); break;
+    case 'q': return false;
+    default: break;
+    }
+    return true;
+}
+
+static void on_key(GLFWwindow *w, int k, int scancode, int action, int mods)
+{
+    (void)scancode;
+    (void)mods;
+    viewer *v = glfwGetWindowUserPointer(w);
+    if (action != GLFW_PRESS && action != GLFW_REPEAT) return;
+    char c = 0;
+    switch (k) {
+    case GLFW_KEY_ESCAPE: c = 'q'; break;
+    case GLFW_KEY_UP: c = '8'; break;
+    case GLFW_KEY_DOWN: c = '5'; break;
+    case GLFW_KEY_LEFT: c = '4'; break;
+    case GLFW_KEY_RIGHT: c = '6'; break;
+    case GLFW_KEY_KP_8: c = '8'; break;
+    case GLFW_KEY_KP_5: c = '5'; break;
+    case GLFW_KEY_KP_4: c = '4'; break;
+    case GLFW_KEY_KP_6: c = '6'; break;
+    default:
+        if (k >= GLFW_KEY_A && k <= GLFW_KEY_Z) c = (char)('a' + (k - GLFW_KEY_A));
+        else if (k >= GLFW_KEY_0 && k <= GLFW_KEY_9) c = (char)('0' + (k - GLFW_KEY_0));
+        break;
+    }
+    if (c && !key(v, c)) glfwSetWindowShouldClose(w, 1);
+}
+
+static void on_button(GLFWwindow *w, int button, int action, int mods)
+{
+    (void)mods;
+    viewer *v = glfwGetWindowUserPointer(w);
+    if (button != GLFW_MOUSE_BUTTON_LEFT) return;
+    v->drag = action == GLFW_PRESS;
+    glfwGetCursorPos(w, &v->drag_x, &v->drag_y);
+}
+
+static void on_cursor(GLFWwindow *w, double x, double y)
+{
+    viewer *v = glfwGetWindowUserPointer(w);
+    if (!v->drag) return;
+    double dx = x - v->drag_x, dy = y - v->drag_y;
+    if (fabs(dx) < 2 && fabs(dy) < 2) return;
+    v->drag_x = x;
+    v->drag_y = y;
+    /* dragging moves the scene with the pointer: the camera orbits the other way */
+    bool ok = true;
+    if (dx != 0)
+        ok = kdrt_camera_orbit(v->camera, NULL, dx > 0 ? KDRT_DIRECTION_LEFT : KDRT_DIRECTION_RIGHT,
+                               (float)fabs(dx) * 0.4f) == KDRT_OK && ok;
+    if (dy != 0)
+        ok = kdrt_camera_orbit(v->camera, NULL, dy > 0 ? KDRT_DIRECTION_UP : KDRT_DIRECTION_DOWN,
+                               (float)fabs(dy) * 0.4f) == KDRT_OK && ok;
+    (void)ok;
+    restart(v);
+}
+
+static void draw(viewer *v)
+{
+    int fw, fh;
+    glfwGetFramebufferSize(v->window, &fw, &fh);
+    glViewport(0, 0, fw, fh);
+    glClearColor(0, 0, 0, 1);
+    glClear(GL_COLOR_BUFFER_BIT);
+    glEnable(GL_TEXTURE_2D);
+    glBindTexture(GL_TEXTURE_2D, v->texture);
+    glMatrixMode(GL_PROJECTION);
+    glLoadIdentity();
+    glMatrixMode(GL_MODELVIEW);
+    glLoadIdentity();
+    /* The image's first row is its top: texture t = 0 at the top of the window. */
+    glBegin(GL_QUADS);
+    glTexCoord2f(0, 1); glVertex2f(-1, -1);
+    glTexCoord2f(1, 1); glVertex2f(1, -1);
+    glTexCoord2f(1, 0); glVertex2f(1, 1);
+    glTexCoord2f(0, 0); glVertex2f(-1, 1);
+    glEnd();
+    glDisable(GL_TEXTURE_2D);
+    glfwSwapBuffers(v->window);
+}
+
+static void upload(viewer *v)
+{
+    size_t n = (size_t)v->sh.w * v->sh.h * 3;
+    for (size_t i = 0; i < n; i++) {
+        float x = v->sh.display[i];
+        int k = x > 0.0f ? (x < 1.0f ? (int)(x * 4096.0f) : 4095) : 0;   /* NaN -> 0 */
+        v->pixels[i] = v->srgb[k];
+    }
+    glBindTexture(GL_TEXTURE_2D, v->texture);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, (GLsizei)v->sh.w, (GLsizei)v->sh.h, GL_RGB,
+                    GL_UNSIGNED_BYTE, v->pixels);
+}
+
+static void update_title(viewer *v, const kdrt_job_progress *p, bool done)
+{
+    char title[256];
+    double mrays = p->seconds > 0 ? (double)p->rays / p->seconds * 1e-6 : 0.0;
+    snprintf(title, sizeof title,
+             "kdview - level %u (grid %u)%s | %.1f ms | %.2f Mrays/s | AA %s | progressive %s | h: help",
+             p->level, p->spacing, done ? " done" : "", p->seconds * 1e3, mrays,
+             v->opt.render.aa_mode == KDRT_AA_ADAPTIVE ? "on" : "off", v->opt.grid_spacing > 1 ? "on" : "off");
+    glfwSetWindowTitle(v->window, title);
+}
+
+static int save_frame(viewer *v, const float *img)
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s_%04u.png", v->out_dir, v->prefix, v->saved + 1);
+    if (kdrt_image_write(path, img, v->sh.w, v->sh.h, KDRT_IMAGE_PNG) != KDRT_OK) {
+        fprintf(stderr, "kdview: %s\n", kdrt_last_error());
+        return EXIT_OUTPUT;
+    }
+    v->saved++;
+    if (!v->quiet) {
+        printf("saved %s\n", path);
+        fflush(stdout);
+    }
+    return 0;
+}
+
+static char *read_keys_file(const char *path)
+{
+    FILE *f = strcmp(path, "-") ? fopen(path, "r") : stdin;
+    if (!f) return NULL;
+    size_t cap = 256, n = 0;
+    char *s = malloc(cap);
+    int c;
+    while (s && (c = fgetc(f)) != EOF) {
+        if (n + 1 >= cap) {
+            char *t = realloc(s, cap *= 2);
+            if (!t) { free(s); s = NULL; break; }
+            s = t;
+        }
+        if (c != '\n' && c != '\r' && c != '\t') s[n++] = (char)c;
+    }
+    if (s) s[n] = '\0';
+    if (f != stdin) fclose(f);
+    return s;
+}
+
+int main(int argc, char **argv)
+{
+    const char *input = NULL, *keys = NULL, *keys_file = NULL;
+    long width = 512, height = 512, key_delay_ms = 50;
+    float eye[3] = {0, 0, 1}, look[3] = {0, 0, 0}, up[3] = {0, 1, 0}, fov = 45.0f, orbit[2] = {0, 0};
+    bool have_eye = false, have_look = false, fit = false, have_orbit = false, print_camera = false;
+    const char *lights[MAX_LIGHTS];
+    int nlights = 0;
+    float att[3] = {1, 0, 0};
+    viewer v;
+    memset(&v, 0, sizeof v);
+    v.save = true;
+    v.out_dir = ".";
+    v.prefix = "scene";
+    v.rng = 0x2545f4914f6cdd1dull;
+    kdrt_job_options_init(&v.opt);
+
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i], *val = NULL;
+        int r;
+        long n;
+        if (!strcmp(a, "-h") || !strcmp(a, "--help")) {
+            usage(stdout);
+            return 0;
+        } else if (!strcmp(a, "-q") || !strcmp(a, "--quiet")) {
+            v.quiet = true;
+        } else if (!strcmp(a, "--no-save")) {
+            v.save = false;
+        } else if (!strcmp(a, "--no-shadows")) {
+            v.opt.render.shadows = 0;
+        } else if (!strcmp(a, "--print-camera")) {
+            print_camera = true;
+        } else if ((r = cli_option_value(argc, argv, &i, "--size", &val)) != 0) {
+            char *xp;
+            if (r < 0) goto missing;
+            width = strtol(val, &xp, 10);
+            if (*xp != 'x' || !cli_parse_long(xp + 1, 1, 16384, &height) || width < 1 || width > 16384) goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--eye", &val)) != 0) {
+            if (r < 0) goto missing;
+            if (!parse_floats(val, eye, 3)) goto bad;
+            have_eye = true;
+        } else if ((r = cli_option_value(argc, argv, &i, "--look-at", &val)) != 0) {
+            if (r < 0) goto missing;
+            if (!parse_floats(val, look, 3)) goto bad;
+            have_look = true;
+        } else if ((r = cli_option_value(argc, argv, &i, "--up", &val)) != 0) {
+            if (r < 0 || !parse_floats(val, up, 3)) goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--fov", &val)) != 0) {
+            if (r < 0 || !cli_parse_float(val, 0.01f, 179.9f, &fov)) goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--view", &val)) != 0) {
+            if (r < 0 || strcmp(val, "fit")) goto bad;
+            fit = true;
+        } else if ((r = cli_option_value(argc, argv, &i, "--orbit", &val)) != 0) {
+            if (r < 0 || !parse_floats(val, orbit, 2)) goto bad;
+            have_orbit = true;
+        } else if ((r = cli_option_value(argc, argv, &i, "--light", &val)) != 0) {
+            kdrt_light l;
+            if (r < 0 || nlights >= MAX_LIGHTS || !parse_light(val, &l)) goto bad;
+            lights[nlights++] = val;
+        } else if ((r = cli_option_value(argc, argv, &i, "--attenuation", &val)) != 0) {
+            if (r < 0 || !parse_floats(val, att, 3)) goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--area-samples", &val)) != 0) {
+            if (r < 0 || !cli_parse_long(val, 1, 4096, &n)) goto bad;
+            v.opt.render.area_light_samples = (uint32_t)n;
+        } else if ((r = cli_option_value(argc, argv, &i, "--max-depth", &val)) != 0) {
+            if (r < 0 || !cli_parse_long(val, 0, 64, &n)) goto bad;
+            v.opt.render.max_depth = (uint32_t)n;
+        } else if ((r = cli_option_value(argc, argv, &i, "--ambient", &val)) != 0) {
+            if (r < 0 || !parse_floats(val, v.opt.render.ambient, 3)) goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--background", &val)) != 0) {
+            if (r < 0 || !parse_floats(val, v.opt.render.background, 3)) goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--aa", &val)) != 0) {
+            if (r < 0) goto missing;
+            if (!strcmp(val, "off")) v.opt.render.aa_mode = KDRT_AA_OFF;
+            else if (!strcmp(val, "adaptive")) v.opt.render.aa_mode = KDRT_AA_ADAPTIVE;
+            else goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--threads", &val)) != 0) {
+            if (r < 0 || !cli_parse_long(val, 0, 1024, &n)) goto bad;
+            v.opt.render.threads = (int32_t)n;
+        } else if ((r = cli_option_value(argc, argv, &i, "--grid", &val)) != 0) {
+            if (r < 0 || !cli_parse_long(val, 1, 1024, &n) || (n & (n - 1))) goto bad;
+            v.opt.grid_spacing = (uint32_t)n;
+        } else if ((r = cli_option_value(argc, argv, &i, "--interpolation", &val)) != 0) {
+            if (r < 0) goto missing;
+            if (!strcmp(val, "bilinear")) v.opt.interpolation = KDRT_INTERP_BILINEAR;
+            else if (!strcmp(val, "thesis")) v.opt.interpolation = KDRT_INTERP_THESIS;
+            else goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--out-dir", &val)) != 0) {
+            if (r < 0) goto missing;
+            v.out_dir = val;
+        } else if ((r = cli_option_value(argc, argv, &i, "--prefix", &val)) != 0) {
+            if (r < 0) goto missing;
+            v.prefix = val;
+        } else if ((r = cli_option_value(argc, argv, &i, "--keys", &val)) != 0) {
+            if (r < 0) goto missing;
+            keys = val;
+        } else if ((r = cli_option_value(argc, argv, &i, "--keys-file", &val)) != 0) {
+            if (r < 0) goto missing;
+            keys_file = val;
+        } else if ((r = cli_option_value(argc, argv, &i, "--key-delay", &val)) != 0) {
+            if (r < 0 || !cli_parse_long(val, 0, 60000, &key_delay_ms)) goto bad;
+        } else if (a[0] == '-' && a[1]) {
+            fprintf(stderr, "kdview: unknown option '%s' (see kdview --help)\n", a);
+            return EXIT_USAGE;
+        } else if (!input) {
+            input = a;
+        } else {
+            fprintf(stderr, "kdview: more than one input ('%s' and '%s')\n", input, a);
+            return EXIT_USAGE;
+        }
+        continue;
+    missing:
+        fprintf(stderr, "kdview: option '%s' needs a value\n", a);
+        return EXIT_USAGE;
+    bad:
+        fprintf(stderr, "kdview: bad value '%s' for %s (see kdview --help)\n", val ? val : "", a);
+        return EXIT_USAGE;
+    }
+    if (!input) {
+        fprintf(stderr, "kdview: no input scene\n");
+        usage(stderr);
+        return EXIT_USAGE;
+    }
+    if (have_eye != have_look && !fit) {
+        fprintf(stderr, "kdview: give both --eye and --look-at, or --view fit\n");
+        return EXIT_USAGE;
+    }
+    char *script = NULL;
+    if (keys_file) {
+        script = read_keys_file(keys_file);
+        if (!script) {
+            fprintf(stderr, "kdview: cannot read keys from '%s': %s\n", keys_file, strerror(errno));
+            return EXIT_INPUT;
+        }
+        keys = script;
+    }
+    if (v.save) {
+        struct stat st;
+        if (stat(v.out_dir, &st) != 0 && mkdir(v.out_dir, 0777) != 0) {
+            fprintf(stderr, "kdview: cannot create '%s': %s\n", v.out_dir, strerror(errno));
+            free(script);
+            return EXIT_OUTPUT;
+        }
+    }
+
+    /* Scene. */
+    kdrt_status s;
+    if (ends_with(input, ".kdtree")) {
+        s = kdrt_tree_load(input, &v.tree);
+    } else {
+        kdrt_scene *scene = NULL;
+        s = kdrt_scene_load(input, NULL, &scene);
+        if (s == KDRT_OK) {
+            s = kdrt_tree_build(scene, NULL, &v.tree);
+            kdrt_scene_release(scene);
+        }
+    }
+    if (s != KDRT_OK) {
+        fprintf(stderr, "kdview: %s: %s\n", input, kdrt_last_error());
+        free(script);
+        return s == KDRT_ERR_OUT_OF_MEMORY ? EXIT_OTHER : EXIT_INPUT;
+    }
+    v.scene = kdrt_tree_scene(v.tree);
+    kdrt_scene_info si;
+    kdrt_scene_get_info(v.scene, &si);
+    memcpy(v.scene_min, si.bounds_min, sizeof v.scene_min);
+    memcpy(v.scene_max, si.bounds_max, sizeof v.scene_max);
+    for (int k = 0; k < nlights; k++) {
+        kdrt_light l;
+        parse_light(lights[k], &l);
+        memcpy(l.attenuation, att, sizeof att);
+        if (kdrt_scene_add_light(v.scene, &l, NULL) != KDRT_OK) {
+            fprintf(stderr, "kdview: --light %s: %s\n", lights[k], kdrt_last_error());
+            kdrt_tree_release(v.tree);
+            free(script);
+            return EXIT_USAGE;
+        }
+    }
+    kdrt_scene_get_info(v.scene, &si);
+    v.base_lights = si.light_count;
+    v.material_count = si.material_count;
+    v.original_materials = calloc(v.material_count ? v.material_count : 1, sizeof *v.original_materials);
+    for (uint32_t m = 0; m < v.material_count; m++) kdrt_scene_get_material(v.scene, m, &v.original_materials[m]);
+
+    /* Camera: explicit, or fitted looking from +z and a little above (as kdrender). */
+    if (!have_eye || fit) {
+        if (si.triangle_count == 0) {
+            fprintf(stderr, "kdview: %s: the scene has no triangles\n", input);
+            kdrt_tree_release(v.tree);
+            free(script);
+            return EXIT_INPUT;
+        }
+        if (!have_eye) {
+            float c[3], d[3] = {0, 0.35f, 1};
+            for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
+            for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
+            memcpy(look, c, sizeof c);
+        }
+    }
+    if (kdrt_camera_create(eye, look, up, fov, (uint32_t)width, (uint32_t)height, &v.camera) != KDRT_OK ||
+        ((!have_eye || fit) && kdrt_camera_fit_scene(v.camera, v.scene) != KDRT_OK)) {
+        fprintf(stderr, "kdview: camera: %s\n", kdrt_last_error());
+        kdrt_tree_release(v.tree);
+        free(script);
+        return EXIT_USAGE;
+    }
+    if (have_orbit) {
+        kdrt_camera_orbit(v.camera, NULL, orbit[0] >= 0 ? KDRT_DIRECTION_RIGHT : KDRT_DIRECTION_LEFT, fabsf(orbit[0]));
+        kdrt_camera_orbit(v.camera, NULL, orbit[1] >= 0 ? KDRT_DIRECTION_UP : KDRT_DIRECTION_DOWN, fabsf(orbit[1]));
+    }
+
+    /* Window. */
+    if (!glfwInit()) {
+        fprintf(stderr, "kdview: cannot initialise GLFW (no display?)\n");
+        kdrt_camera_release(v.camera);
+        kdrt_tree_release(v.tree);
+        free(script);
+        return EXIT_OTHER;
+    }
+    glfwWindowHint(GLFW_RESIZABLE, GLFW_TRUE);
+    v.window = glfwCreateWindow((int)width, (int)height, "kdview", NULL, NULL);
+    if (!v.window) {
+        fprintf(stderr, "kdview: cannot open a %ldx%ld OpenGL window\n", width, height);
+        glfwTerminate();
+        kdrt_camera_release(v.camera);
+        kdrt_tree_release(v.tree);
+        free(script);
+        return EXIT_OTHER;
+    }
+    glfwMakeContextCurrent(v.window);
+    glfwSwapInterval(0);
+    glfwSetWindowUserPointer(v.window, &v);
+    glfwSetKeyCallback(v.window, on_key);
+    glfwSetMouseButtonCallback(v.window, on_button);
+    glfwSetCursorPosCallback(v.window, on_cursor);
+    glGenTextures(1, &v.texture);
+    glBindTexture(GL_TEXTURE_2D, v.texture);
+    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    glTexImage2D(GL_TEXTURE_2D, 0, GL_RGB8, (GLsizei)width, (GLsizei)height, 0, GL_RGB, GL_UNSIGNED_BYTE, NULL);
+    srgb_table(v.srgb);
+
+    size_t npix = (size_t)width * (size_t)height;
+    pthread_mutex_init(&v.sh.mu, NULL);
+    v.sh.w = (uint32_t)width;
+    v.sh.h = (uint32_t)height;
+    v.sh.want_frame = 1;
+    v.sh.display = calloc(npix * 3, sizeof(float));
+    v.sh.final_image = calloc(npix * 3, sizeof(float));
+    v.pixels = calloc(npix * 3, 1);
+    float *save_buf = calloc(npix * 3, sizeof(float));
+    if (!v.sh.display || !v.sh.final_image || !v.pixels || !save_buf || !v.original_materials) {
+        fprintf(stderr, "kdview: out of memory\n");
+        return EXIT_OTHER;
+    }
+    v.frame_start = cli_now();
+    if (kdrt_job_start(v.tree, v.camera, &v.opt, on_progress, &v.sh, &v.job) != KDRT_OK) {
+        fprintf(stderr, "kdview: %s\n", kdrt_last_error());
+        return EXIT_OTHER;
+    }
+    if (!v.quiet) printf("kdview: %s, %llu triangles, %ldx%ld; press h for help\n", input,
+                         (unsigned long long)si.triangle_count, width, height);
+
+    /* Main loop: scripted keys, display updates, saving. */
+    size_t script_pos = 0;
+    double next_key = cli_now() + key_delay_ms * 1e-3;
+    bool script_done = keys == NULL;
+    while (!glfwWindowShouldClose(v.window)) {
+        glfwWaitEventsTimeout(0.005);
+        kdrt_job_progress last;
+        bool dirty, final_pending, frame_done;
+        pthread_mutex_lock(&v.sh.mu);
+        dirty = v.sh.display_dirty;
+        v.sh.display_dirty = false;
+        final_pending = v.sh.final_pending;
+        if (final_pending) memcpy(save_buf, v.sh.final_image, npix * 3 * sizeof(float));
+        v.sh.final_pending = false;
+        frame_done = v.sh.frame_done;
+        last = v.sh.last;
+        if (dirty) upload(&v);
+        pthread_mutex_unlock(&v.sh.mu);
+        if (dirty) {
+            draw(&v);
+            update_title(&v, &last, frame_done);
+        }
+        if (final_pending) {
+            if (!v.quiet) {
+                printf("frame %u: %.1f ms, %.2f Mrays/s\n", last.frame, last.seconds * 1e3,
+                       last.seconds > 0 ? (double)last.rays / last.seconds * 1e-6 : 0.0);
+                fflush(stdout);
+            }
+            if (v.save) {
+                int r = save_frame(&v, save_buf);
+                if (r) {
+                    v.exit_code = r;
+                    break;
+                }
+            }
+        }
+        if (!script_done && cli_now() >= next_key) {
+            char c = keys[script_pos];
+            if (c == '\0') {
+                /* end of the script: quit once the current frame is finished and saved */
+                if (frame_done && !final_pending) break;
+            } else if (c == '.') {
+                if (frame_done && !final_pending) script_pos++;
+            } else {
+                script_pos++;
+                next_key = cli_now() + key_delay_ms * 1e-3;
+                if (!key(&v, c)) break;
+            }
+        }
+    }
+
+    kdrt_job_destroy(v.job);
+    if (print_camera) {
+        float e[3], l[3], u[3];
+        kdrt_camera_get_view(v.camera, e, l, u);
+        printf("camera eye %.6g,%.6g,%.6g look-at %.6g,%.6g,%.6g up %.6g,%.6g,%.6g\n", e[0], e[1], e[2],
+               l[0], l[1], l[2], u[0], u[1], u[2]);
+    }
+    if (!v.quiet) printf("frames saved: %u, finished: %u\n", v.saved, v.sh.frames_final);
+    glDeleteTextures(1, &v.texture);
+    glfwDestroyWindow(v.window);
+    glfwTerminate();
+    pthread_mutex_destroy(&v.sh.mu);
+    free(v.sh.display);
+    free(v.sh.final_image);
+    free(v.pixels);
+    free(save_buf);
+    free(v.original_materials);
+    free(script);
+    kdrt_camera_release(v.camera);
+    kdrt_tree_release(v.tree);
+    return v.exit_code;
+}
