@@ -85,7 +85,9 @@ rm -rf "$out"/*
 # test_kdbuild.sh); the image writer goes through stdio, whose internal writes a preload cannot
 # see, so for kdrender the file size limit stands in (ulimit -f, SIGXFSZ ignored: EFBIG).
 if [ "$shim" != none ]; then
-    expect 3 "kdbuild: disk full (ENOSPC shim)" -- env LD_PRELOAD="$shim" KDRT_TEST_ENOSPC_AFTER=500 \
+    # (an AddressSanitizer build insists on its runtime coming first unless told otherwise)
+    expect 3 "kdbuild: disk full (ENOSPC shim)" -- env ASAN_OPTIONS="${ASAN_OPTIONS:-}:verify_asan_link_order=0" \
+        LD_PRELOAD="$shim" KDRT_TEST_ENOSPC_AFTER=500 \
         "$kdbuild" "$scene" -o "$out/a.kdtree" -q
 fi
 limited() { sh -c 'ulimit -f 2; trap "" XFSZ; exec "$@"' limited "$@"; }
