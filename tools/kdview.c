@@ -156,6 +156,8 @@ typedef struct shared {
     bool display_dirty;
     float *final_image;      /* latest full-quality image, to be saved */
     bool final_pending;
+    kdrt_job_progress final_progress; /* the report of final_image (rgb not kept) */
+    uint32_t frames_dropped; /* finals that arrived before the previous one was saved */
     kdrt_job_progress last;  /* rgb not valid outside the callback */
     uint32_t want_frame;     /* job frame number of the current camera/options */
     bool frame_done;         /* frame want_frame has delivered its final image */
@@ -171,8 +173,11 @@ static int on_progress(void *user, const kdrt_job_progress *p)
         memcpy(sh->display, p->rgb, n * sizeof(float));
         sh->display_dirty = true;
         if (p->final) {
+            if (sh->final_pending) sh->frames_dropped++;
             memcpy(sh->final_image, p->rgb, n * sizeof(float));
             sh->final_pending = true;
+            sh->final_progress = *p;
+            sh->final_progress.rgb = NULL;
             if (p->frame == sh->want_frame) sh->frame_done = true;
             sh->frames_final++;
         }
@@ -794,7 +799,7 @@ int main(int argc, char **argv)
     bool script_done = keys == NULL;
     while (!glfwWindowShouldClose(v.window)) {
         glfwWaitEventsTimeout(0.005);
-        kdrt_job_progress last;
+        kdrt_job_progress last, fin;
         bool dirty, final_pending, frame_done;
         pthread_mutex_lock(&v.sh.mu);
         dirty = v.sh.display_dirty;
@@ -804,6 +809,7 @@ int main(int argc, char **argv)
         v.sh.final_pending = false;
         frame_done = v.sh.frame_done;
         last = v.sh.last;
+        fin = v.sh.final_progress;
         if (dirty) upload(&v);
         pthread_mutex_unlock(&v.sh.mu);
         if (dirty) {
@@ -812,8 +818,8 @@ int main(int argc, char **argv)
         }
         if (final_pending) {
             if (!v.quiet) {
-                printf("frame %u: %.1f ms, %.2f Mrays/s\n", last.frame, last.seconds * 1e3,
-                       last.seconds > 0 ? (double)last.rays / last.seconds * 1e-6 : 0.0);
+                printf("frame %u: %.1f ms, %.2f Mrays/s\n", fin.frame, fin.seconds * 1e3,
+                       fin.seconds > 0 ? (double)fin.rays / fin.seconds * 1e-6 : 0.0);
                 fflush(stdout);
             }
             if (v.save) {
@@ -846,7 +852,9 @@ int main(int argc, char **argv)
         printf("camera eye %.6g,%.6g,%.6g look-at %.6g,%.6g,%.6g up %.6g,%.6g,%.6g\n", e[0], e[1], e[2],
                l[0], l[1], l[2], u[0], u[1], u[2]);
     }
-    if (!v.quiet) printf("frames saved: %u, finished: %u\n", v.saved, v.sh.frames_final);
+    if (!v.quiet)
+        printf("frames saved: %u, finished: %u, not saved (a newer one came first): %u\n", v.saved,
+               v.sh.frames_final, v.sh.frames_dropped);
     glDeleteTextures(1, &v.texture);
     glfwDestroyWindow(v.window);
     glfwTerminate();

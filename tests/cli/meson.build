@@ -43,3 +43,11 @@ if is_variable('kdrender_exe') and is_variable('kdbuild_exe')
     args: [files('test_badinput_cli.sh'), kdrender_exe, kdbuild_exe, enospc_shim],
     suite: 'cli', env: test_env, timeout: 300)
 endif
+
+# kdview under Xvfb (exits 77, skipped, without xvfb-run or an OpenGL window).
+if is_variable('kdview_exe')
+  test('kdview', find_program('sh'),
+    args: [files('test_kdview.sh'), kdview_exe,
+           meson.project_source_root() / 'tests' / 'data' / 'obj' / 'l-shape.obj'],
+    suite: 'cli', env: test_env, timeout: 600)
+endif
