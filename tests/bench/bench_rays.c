@@ -10,7 +10,7 @@
  *                       image)
  *       --leaks N       rays aimed at vertices and edges of the (closed) mesh for leak counts
  *                       (default 30000; 0 = skip)
- *       --cost-traversal F, --cost-intersect F, --empty-bonus F
+ *       --cost-traversal F, --cost-intersect F, --empty-bonus F, --max-depth N
  *                       build options other than kdrt_build_options_init's
  *       --no-embree     do not compare with Embree
  *       --json          one JSON object per scene instead of the table
@@ -62,6 +62,7 @@ typedef struct options {
     int size, runs, inside, leaks, embree, json;
     float zoom;
     float cost_traversal, cost_intersect, empty_bonus; /* build overrides; 0 = default */
+    int max_depth;
 } options;
 
 typedef struct ray_set {
@@ -168,16 +169,19 @@ static void primary_rays(const kdrt_tree_stats *st, const float lo[3], const flo
     memcpy(eye_out, eye, sizeof eye);
 }
 
-/* Shadow rays from the primary hit points to a point light above and behind the camera. */
+/* Shadow rays from the primary hit points to a point light: above and behind the camera for
+ * the outside view, a little above the camera for the inside view. */
 static void shadow_rays(const ray_set *prim, const kdrt_hit *hits, const float eye[3], const float lo[3],
-                        const float hi[3], ray_set *s)
+                        const float hi[3], int inside, ray_set *s)
 {
     size_t n = 0;
     for (size_t i = 0; i < prim->n; i++) n += hits[i].prim != KDRT_INVALID_ID;
     ray_set_alloc(s, n ? n : 1);
     s->n = n;
     float light[3];
-    for (int a = 0; a < 3; a++) light[a] = eye[a] + (a == 1 ? 0.5f * (hi[1] - lo[1]) : 0.25f * (hi[a] - lo[a]));
+    for (int a = 0; a < 3; a++)
+        light[a] = inside ? eye[a] + (a == 1 ? 0.1f * (hi[1] - lo[1]) : 0.0f)
+                          : eye[a] + (a == 1 ? 0.5f * (hi[1] - lo[1]) : 0.25f * (hi[a] - lo[a]));
     size_t k = 0;
     for (size_t i = 0; i < prim->n; i++) {
         if (hits[i].prim == KDRT_INVALID_ID) continue;
@@ -518,6 +522,7 @@ static int bench_scene(const char *path, const options *o, int first)
     if (o->cost_traversal > 0) bo.cost_traversal = o->cost_traversal;
     if (o->cost_intersect > 0) bo.cost_intersect = o->cost_intersect;
     if (o->empty_bonus >= 0) bo.empty_bonus = o->empty_bonus;
+    if (o->max_depth > 0) bo.max_depth = (uint32_t)o->max_depth;
     kdrt_tree *tree = NULL;
     t0 = now();
     if (kdrt_tree_build(scene, &bo, &tree) != KDRT_OK) {
@@ -555,7 +560,7 @@ static int bench_scene(const char *path, const options *o, int first)
     trace(&c, KD_SINGLE, 0, &prim, 2, ref, NULL);
     size_t nhit = 0;
     for (size_t i = 0; i < prim.n; i++) nhit += ref[i].prim != KDRT_INVALID_ID;
-    shadow_rays(&prim, ref, eye, tree->bounds_min, tree->bounds_max, &shadow);
+    shadow_rays(&prim, ref, eye, tree->bounds_min, tree->bounds_max, o->inside, &shadow);
     trace(&c, KD_SINGLE, 1, &shadow, 2, NULL, occ_ref);
     size_t nocc = 0;
     for (size_t i = 0; i < shadow.n; i++) nocc += occ_ref[i];
@@ -668,7 +673,7 @@ static int bench_scene(const char *path, const options *o, int first)
 
 int main(int argc, char **argv)
 {
-    options o = {512, 5, 0, 30000, 1, 0, 0.5f, 0.0f, 0.0f, -1.0f};
+    options o = {512, 5, 0, 30000, 1, 0, 0.5f, 0.0f, 0.0f, -1.0f, 0};
     int nfiles = 0, status = 0;
     const char *files[256];
     for (int i = 1; i < argc; i++) {
@@ -678,13 +683,14 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--cost-traversal") && i + 1 < argc) o.cost_traversal = (float)atof(argv[++i]);
         else if (!strcmp(argv[i], "--cost-intersect") && i + 1 < argc) o.cost_intersect = (float)atof(argv[++i]);
         else if (!strcmp(argv[i], "--empty-bonus") && i + 1 < argc) o.empty_bonus = (float)atof(argv[++i]);
+        else if (!strcmp(argv[i], "--max-depth") && i + 1 < argc) o.max_depth = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--zoom") && i + 1 < argc) o.zoom = (float)atof(argv[++i]);
         else if (!strcmp(argv[i], "--view") && i + 1 < argc) o.inside = !strcmp(argv[++i], "inside");
         else if (!strcmp(argv[i], "--no-embree")) o.embree = 0;
         else if (!strcmp(argv[i], "--json")) o.json = 1;
         else if (argv[i][0] == '-') {
             fprintf(stderr, "usage: bench_rays [--size N] [--runs N] [--view outside|inside] [--zoom F] [--leaks N] "
-                            "[--cost-traversal F] [--cost-intersect F] [--empty-bonus F] [--no-embree] [--json] SCENE.obj ...\n");
+                            "[--cost-traversal F] [--cost-intersect F] [--empty-bonus F] [--max-depth N] [--no-embree] [--json] SCENE.obj ...\n");
             return 2;
         } else if (nfiles < 256) files[nfiles++] = argv[i];
     }
