@@ -16,3 +16,7 @@ bench_load = executable('bench_load', 'bench_load.c', dependencies: [kdrt_dep])
 # Frame rendering: 512x512, 1 and 2 threads, each OpenMP schedule (see the file's header).
 bench_render = executable('bench_render', 'bench_render.c', dependencies: [kdrt_dep, m_dep])
 bench_embree_secondary = executable('bench_embree_secondary', 'bench_embree_secondary.c', c_args: bench_rays_args, dependencies: [kdrt_dep, embree_dep, openmp_dep, m_dep])
+
+# Progressive render jobs against one-shot kdrt_render: level times, balance, accuracy, latency.
+bench_progressive = executable('bench_progressive', 'bench_progressive.c',
+  dependencies: [kdrt_dep, m_dep, thread_dep])

@@ -1,0 +1,370 @@
+/* bench_progressive.c - progressive render jobs against one-shot kdrt_render() (OpenMP).
+ *
+ * For each scene and thread count: the time to the first interpolated image and to each level
+ * (median of --runs jobs), the one-shot render time of the same frame, each level's load
+ * balance (busiest / mean tracing time of the worker threads), the accuracy of each level's
+ * interpolated image against the full-quality image (mean absolute error and PSNR on colours
+ * clamped to [0, 1], bilinear and the thesis's weights), and the camera-change latency: the
+ * time from a kdrt_job_restart() call with a moved camera, made at a random moment of a running
+ * frame, until the new frame's coarse image is reported (median and p99 of --changes samples).
+ * Targets (issue 6): first image <= 5 ms at 512x512, full quality <= 1.10 x one-shot, latency
+ * <= 10 ms on the showcase scene.
+ *
+ * usage: bench_progressive [--size WxH] [--threads 1,2] [--runs N] [--changes N] [--json]
+ *                          [SCENE ...]   (default: bunny, showcase, dragon-1600k from
+ *                                         $KDRT_SCENES or ../shared/scenes)
+ * Run from the build directory, e.g. ./tests/bench/bench_progressive --json > progressive.json */
+#include "kdrt.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdbool.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static double quantile(double *v, int n, double q)
+{
+    qsort(v, (size_t)n, sizeof *v, cmp_double);
+    int i = (int)ceil(q * n) - 1;
+    return v[i < 0 ? 0 : i >= n ? n - 1 : i];
+}
+
+/* ---- accuracy ---- */
+
+static double clamp01(float x)
+{
+    return x > 0.0f ? (x < 1.0f ? x : 1.0) : 0.0;
+}
+
+static void error_of(const float *a, const float *ref, size_t n, double *mae, double *psnr)
+{
+    double abs_sum = 0.0, sq = 0.0;
+    for (size_t i = 0; i < n; i++) {
+        double d = clamp01(a[i]) - clamp01(ref[i]);
+        abs_sum += fabs(d);
+        sq += d * d;
+    }
+    *mae = abs_sum / (double)n;
+    double mse = sq / (double)n;
+    *psnr = mse > 0.0 ? 10.0 * log10(1.0 / mse) : INFINITY;
+}
+
+/* ---- callbacks ---- */
+
+typedef struct capture {
+    uint32_t count;
+    uint32_t spacing[KDRT_JOB_MAX_LEVELS];
+    float *images[KDRT_JOB_MAX_LEVELS];
+} capture;
+
+static int capture_cb(void *user, const kdrt_job_progress *p)
+{
+    capture *c = user;
+    if (c->count >= KDRT_JOB_MAX_LEVELS) return 0;
+    size_t n = (size_t)p->width * p->height * 3;
+    c->images[c->count] = malloc(n * sizeof(float));
+    if (c->images[c->count]) memcpy(c->images[c->count], p->rgb, n * sizeof(float));
+    c->spacing[c->count++] = p->spacing;
+    return 0;
+}
+
+/* Camera-change latency: the callback stamps the time of each frame's first report. */
+typedef struct latency {
+    pthread_mutex_t mu;
+    uint32_t frame;          /* frame whose first report is awaited */
+    double t_first;          /* time of that report, 0 until it came */
+} latency;
+
+static int latency_cb(void *user, const kdrt_job_progress *p)
+{
+    latency *l = user;
+    double t = now();
+    pthread_mutex_lock(&l->mu);
+    if (p->frame == l->frame && l->t_first == 0.0) l->t_first = t;
+    pthread_mutex_unlock(&l->mu);
+    return 0;
+}
+
+/* ---- one scene ---- */
+
+typedef struct result {
+    int threads;
+    double oneshot;                       /* median seconds */
+    uint32_t levels;
+    uint32_t spacing[KDRT_JOB_MAX_LEVELS];
+    uint64_t pixels[KDRT_JOB_MAX_LEVELS];
+    double level_time[KDRT_JOB_MAX_LEVELS];   /* median seconds to the level's image */
+    double balance[KDRT_JOB_MAX_LEVELS];      /* median busy max / mean */
+    double mae[2][KDRT_JOB_MAX_LEVELS], psnr[2][KDRT_JOB_MAX_LEVELS];
+    double lat_median, lat_p99, lat_max;
+    int lat_samples;
+} result;
+
+static kdrt_status load(const char *path, kdrt_tree **tree, double *seconds)
+{
+    double t0 = now();
+    size_t n = strlen(path);
+    kdrt_status s;
+    if (n > 7 && !strcmp(path + n - 7, ".kdtree")) {
+        s = kdrt_tree_load(path, tree);
+    } else {
+        kdrt_scene *scene = NULL;
+        s = kdrt_scene_load(path, NULL, &scene);
+        if (s == KDRT_OK) s = kdrt_tree_build(scene, NULL, tree);
+        kdrt_scene_release(scene);
+    }
+    *seconds = now() - t0;
+    return s;
+}
+
+static kdrt_camera *fit_camera(kdrt_tree *tree, uint32_t w, uint32_t h)
+{
+    kdrt_scene_info si;
+    kdrt_scene_get_info(kdrt_tree_scene(tree), &si);
+    float c[3], eye[3], up[3] = {0, 1, 0}, d[3] = {0, 0.35f, 1};
+    for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
+    for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
+    kdrt_camera *cam = NULL;
+    if (kdrt_camera_create(eye, c, up, 45.0f, w, h, &cam) != KDRT_OK) return NULL;
+    kdrt_camera_fit_scene(cam, kdrt_tree_scene(tree));
+    return cam;
+}
+
+static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, int changes, result *r)
+{
+    uint32_t w, h;
+    kdrt_camera_get_lens(cam, NULL, &w, &h);
+    size_t n = (size_t)w * h * 3;
+    memset(r, 0, sizeof *r);
+    r->threads = threads;
+    kdrt_job_options o;
+    kdrt_job_options_init(&o);
+    o.render.threads = threads;
+    float *ref = malloc(n * sizeof(float));
+    if (!ref) return 1;
+
+    /* One-shot OpenMP renders and progressive jobs (no callback: level times and balance from
+     * the stats), interleaved so that a change of machine load affects both alike. */
+    double t[64];
+    if (runs > 64) runs = 64;
+    double lt[KDRT_JOB_MAX_LEVELS][64], bal[KDRT_JOB_MAX_LEVELS][64];
+    for (int i = 0; i < runs; i++) {
+        kdrt_render_stats rst;
+        if (kdrt_render(tree, cam, &o.render, ref, &rst) != KDRT_OK) return 1;
+        t[i] = rst.seconds;
+        kdrt_job *job = NULL;
+        if (kdrt_job_start(tree, cam, &o, NULL, NULL, &job) != KDRT_OK) return 1;
+        if (kdrt_job_wait(job) != KDRT_OK) return 1;
+        kdrt_job_stats st;
+        kdrt_job_get_stats(job, &st);
+        r->levels = st.level_count;
+        for (uint32_t l = 0; l < st.level_count; l++) {
+            r->spacing[l] = st.levels[l].spacing;
+            r->pixels[l] = st.levels[l].pixels;
+            lt[l][i] = st.levels[l].seconds;
+            bal[l][i] = st.levels[l].busy_mean > 0 ? st.levels[l].busy_max / st.levels[l].busy_mean : 1.0;
+        }
+        kdrt_job_destroy(job);
+    }
+    r->oneshot = quantile(t, runs, 0.5);
+    for (uint32_t l = 0; l < r->levels; l++) {
+        r->level_time[l] = quantile(lt[l], runs, 0.5);
+        r->balance[l] = quantile(bal[l], runs, 0.5);
+    }
+
+    /* Accuracy of each level's interpolated image, both interpolations. */
+    for (int m = 0; m < 2; m++) {
+        capture c;
+        memset(&c, 0, sizeof c);
+        o.interpolation = m;
+        kdrt_job *job = NULL;
+        if (kdrt_job_start(tree, cam, &o, capture_cb, &c, &job) != KDRT_OK) return 1;
+        kdrt_job_wait(job);
+        kdrt_job_destroy(job);
+        for (uint32_t l = 0; l < c.count; l++) {
+            if (c.images[l]) error_of(c.images[l], ref, n, &r->mae[m][l], &r->psnr[m][l]);
+            free(c.images[l]);
+        }
+    }
+    o.interpolation = KDRT_INTERP_BILINEAR;
+
+    /* Camera-change latency: restart at a random moment of a running frame. */
+    if (changes > 0) {
+        latency lat;
+        pthread_mutex_init(&lat.mu, NULL);
+        lat.frame = 1;
+        lat.t_first = 0.0;
+        kdrt_job *job = NULL;
+        if (kdrt_job_start(tree, cam, &o, latency_cb, &lat, &job) != KDRT_OK) return 1;
+        double *samples = malloc((size_t)changes * sizeof *samples);
+        kdrt_camera *moving = fit_camera(tree, w, h);
+        uint64_t rng = 88172645463325252ull;
+        double frame_time = r->level_time[r->levels - 1];
+        int got = 0;
+        for (int i = 0; i < changes; i++) {
+            rng ^= rng << 13; rng ^= rng >> 7; rng ^= rng << 17;
+            double wait = frame_time * (double)(rng % 1000) / 1000.0;
+            struct timespec ts = {(time_t)wait, (long)((wait - floor(wait)) * 1e9)};
+            nanosleep(&ts, NULL);
+            kdrt_camera_orbit(moving, NULL, KDRT_DIRECTION_LEFT, 2.0f);
+            pthread_mutex_lock(&lat.mu);
+            lat.frame = (uint32_t)i + 2;
+            lat.t_first = 0.0;
+            pthread_mutex_unlock(&lat.mu);
+            double t0 = now();
+            if (kdrt_job_restart(job, moving, NULL) != KDRT_OK) break;
+            for (;;) {
+                pthread_mutex_lock(&lat.mu);
+                double t1 = lat.t_first;
+                pthread_mutex_unlock(&lat.mu);
+                if (t1 > 0.0) {
+                    samples[got++] = t1 - t0;
+                    break;
+                }
+                struct timespec p = {0, 20000};
+                nanosleep(&p, NULL);
+            }
+        }
+        kdrt_job_destroy(job);
+        kdrt_camera_release(moving);
+        if (got) {
+            r->lat_samples = got;
+            r->lat_max = quantile(samples, got, 1.0);
+            r->lat_p99 = quantile(samples, got, 0.99);
+            r->lat_median = quantile(samples, got, 0.5);
+        }
+        free(samples);
+        pthread_mutex_destroy(&lat.mu);
+    }
+    free(ref);
+    return 0;
+}
+
+static void print_table(const char *name, uint32_t w, uint32_t h, const result *r)
+{
+    printf("\n%s, %ux%u, %d thread%s: one-shot kdrt_render %.1f ms\n", name, w, h, r->threads,
+           r->threads == 1 ? "" : "s", r->oneshot * 1e3);
+    printf("  level spacing   pixels    time ms  x one-shot  balance   MAE bilin  PSNR bilin   MAE thesis  PSNR thesis\n");
+    for (uint32_t l = 0; l < r->levels; l++)
+        printf("  %5u %7u %8llu %10.2f %11.3f %8.3f %11.5f %11.2f %12.5f %12.2f\n", l, r->spacing[l],
+               (unsigned long long)r->pixels[l], r->level_time[l] * 1e3, r->level_time[l] / r->oneshot,
+               r->balance[l], r->mae[0][l], r->psnr[0][l], r->mae[1][l], r->psnr[1][l]);
+    printf("  first image %.2f ms (target 5), full quality %.3f x one-shot (target 1.10)\n",
+           r->level_time[0] * 1e3, r->level_time[r->levels - 1] / r->oneshot);
+    if (r->lat_samples)
+        printf("  camera change -> new coarse image: median %.2f ms, p99 %.2f ms, max %.2f ms (%d changes)\n",
+               r->lat_median * 1e3, r->lat_p99 * 1e3, r->lat_max * 1e3, r->lat_samples);
+}
+
+static void json_num(double x)
+{
+    if (isfinite(x)) printf("%.6g", x);
+    else printf("null");
+}
+
+static void print_json(const char *name, uint32_t w, uint32_t h, double load_s, const result *r, bool first)
+{
+    printf("%s  {\"scene\": \"%s\", \"width\": %u, \"height\": %u, \"load_seconds\": %.3f, \"threads\": %d, "
+           "\"oneshot_seconds\": %.6f, \"first_image_seconds\": %.6f, \"full_quality_seconds\": %.6f, "
+           "\"full_over_oneshot\": %.4f, \"latency\": {\"samples\": %d, \"median_seconds\": %.6f, "
+           "\"p99_seconds\": %.6f, \"max_seconds\": %.6f}, \"levels\": [",
+           first ? "" : ",\n", name, w, h, load_s, r->threads, r->oneshot, r->level_time[0],
+           r->level_time[r->levels - 1], r->level_time[r->levels - 1] / r->oneshot, r->lat_samples,
+           r->lat_median, r->lat_p99, r->lat_max);
+    for (uint32_t l = 0; l < r->levels; l++) {
+        printf("%s{\"level\": %u, \"spacing\": %u, \"pixels\": %llu, \"seconds\": %.6f, \"balance\": %.4f, "
+               "\"mae_bilinear\": ", l ? ", " : "", l, r->spacing[l], (unsigned long long)r->pixels[l],
+               r->level_time[l], r->balance[l]);
+        json_num(r->mae[0][l]);
+        printf(", \"psnr_bilinear\": ");
+        json_num(r->psnr[0][l]);
+        printf(", \"mae_thesis\": ");
+        json_num(r->mae[1][l]);
+        printf(", \"psnr_thesis\": ");
+        json_num(r->psnr[1][l]);
+        printf("}");
+    }
+    printf("]}");
+}
+
+int main(int argc, char **argv)
+{
+    uint32_t w = 512, h = 512;
+    int thread_list[8] = {1, 2}, nthreads = 2, runs = 3, changes = 50;
+    bool json = false;
+    const char *scenes[32];
+    int nscenes = 0;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--json")) json = true;
+        else if (!strcmp(argv[i], "--size") && i + 1 < argc) {
+            if (sscanf(argv[++i], "%ux%u", &w, &h) != 2) return 1;
+        } else if (!strcmp(argv[i], "--runs") && i + 1 < argc) runs = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--changes") && i + 1 < argc) changes = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--threads") && i + 1 < argc) {
+            nthreads = 0;
+            for (char *tok = strtok(argv[++i], ","); tok && nthreads < 8; tok = strtok(NULL, ","))
+                thread_list[nthreads++] = atoi(tok);
+        } else if (argv[i][0] == '-') {
+            fprintf(stderr, "usage: bench_progressive [--size WxH] [--threads 1,2] [--runs N] "
+                            "[--changes N] [--json] [SCENE ...]\n");
+            return 1;
+        } else if (nscenes < 32) scenes[nscenes++] = argv[i];
+    }
+    if (runs < 1) runs = 1;
+    static char defaults[3][4096];
+    if (nscenes == 0) {
+        const char *dir = getenv("KDRT_SCENES");
+        if (!dir) dir = "../shared/scenes";
+        if (access(dir, F_OK) != 0) dir = "../../shared/scenes";
+        const char *names[3] = {"stanford-bunny.obj", "showcase/showcase.obj.gz", "dragon-1600k.obj.gz"};
+        for (int i = 0; i < 3; i++) {
+            snprintf(defaults[i], sizeof defaults[i], "%s/%s", dir, names[i]);
+            scenes[nscenes++] = defaults[i];
+        }
+    }
+    if (json) printf("{\"benchmark\": \"progressive\", \"results\": [\n");
+    bool first = true;
+    for (int s = 0; s < nscenes; s++) {
+        kdrt_tree *tree = NULL;
+        double load_s;
+        if (load(scenes[s], &tree, &load_s) != KDRT_OK) {
+            fprintf(stderr, "bench_progressive: %s: %s (skipped)\n", scenes[s], kdrt_last_error());
+            continue;
+        }
+        const char *name = strrchr(scenes[s], '/');
+        name = name ? name + 1 : scenes[s];
+        kdrt_camera *cam = fit_camera(tree, w, h);
+        if (!json) printf("\n== %s (loaded and built in %.1f s)\n", name, load_s);
+        for (int t = 0; t < nthreads; t++) {
+            result r;
+            if (run_scene(tree, cam, thread_list[t], runs, changes, &r) != 0) {
+                fprintf(stderr, "bench_progressive: %s: %s\n", name, kdrt_last_error());
+                continue;
+            }
+            if (json) print_json(name, w, h, load_s, &r, first);
+            else print_table(name, w, h, &r);
+            first = false;
+            fflush(stdout);
+        }
+        kdrt_camera_release(cam);
+        kdrt_tree_release(tree);
+    }
+    if (json) printf("\n]}\n");
+    return 0;
+}
