@@ -25,12 +25,17 @@
  *    radix sorted. 8 bytes per event, per-axis lists.
  *  - Zero-area triangles (cross product exactly zero in double) and triangles with non-finite
  *    coordinates are left out of the tree: the watertight test can never report a hit on them.
+ *  - Triangles are renumbered in Morton order of their box centres for the build, so the
+ *    triangles of a node have nearby numbers (locality of the per-triangle classification bytes
+ *    and of the vertex copies used for clipping); leaves map back to scene indices.
  *  - Serial subtrees are built depth first into growable arrays ("segments") whose event lists
- *    live on a per-thread stack arena (no malloc per node). The upper levels run as OpenMP tasks
- *    and keep their lists in malloc'd blocks. The final node order does not depend on who built
- *    what: node(X) is followed by the block [left, right, block(left), block(right)], leaves'
- *    references appear in depth-first order. A last serial pass copies every segment to its place
- *    in that layout. So the tree is bit-identical for any thread count.
+ *    live on a per-thread stack arena (no malloc per node). The upper levels (nodes of at least
+ *    TASK_MIN_TRIS triangles) run as OpenMP tasks, keep their lists in malloc'd blocks, and sweep
+ *    their three axes in parallel. Nothing depends on the schedule: each axis is swept on its
+ *    own, and the layout is fixed by the tree's shape alone: the descendants of node X form the
+ *    block [left, right, block(left), block(right)], leaf lists follow the depth-first order of
+ *    the leaves. A last pass copies each segment to its place in that layout. So the tree is
+ *    bit-identical for any thread count (tests/unit/test_build.c compares 1, 2 and 4 threads).
  *  - Child voxels are the parent's box with one face moved to the float split position, so the
  *    traversal, which only knows the split floats, reproduces the voxels exactly. Events are
  *    always clamped to the node's box, so no split lies outside it. */
@@ -405,7 +410,7 @@ static bool clip_bounds(const ctx *c, uint32_t t, const box *vox, box *out)
     return true;
 }
 
-static inline uint32_t push_events(event *dst[3], uint32_t n[3], const box *b, uint32_t t)
+static inline void push_events(event *dst[3], uint32_t n[3], const box *b, uint32_t t)
 {
     for (int a = 0; a < 3; a++) {
         if (b->lo[a] == b->hi[a]) {
@@ -415,7 +420,6 @@ static inline uint32_t push_events(event *dst[3], uint32_t n[3], const box *b, u
             dst[a][n[a]++] = ev_make(b->hi[a], EV_END, t);
         }
     }
-    return 1;
 }
 
 /* ------------------------------------------------------------------------------------------ */
