@@ -21,7 +21,7 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     if (n > f->capacity || !f->canvas) {
         free(f->canvas); free(f->image); free(f->cost); free(f->traced);
         f->canvas = kdrt__malloc_array(n, 3 * sizeof(float));
-        f->image = kdrt__malloc_array(n, 3 * sizeof(float));
+        f->image = kdrt__malloc_array(n, 6 * sizeof(float));   /* two images, see image_of */
         f->cost = kdrt__malloc_array(n, sizeof(float));
         f->traced = kdrt__malloc_array(n, 1);
         f->capacity = f->canvas && f->image && f->cost && f->traced ? n : 0;
@@ -262,6 +262,14 @@ static void thesis_weights(float fx, float fy, float w[4])
     for (int k = 0; k < 4; k++) w[k] *= inv;
 }
 
+/* Successive levels interpolate into alternate halves of f->image, so the image reported for
+ * one level stays intact while the next level is interpolated (a cancelled frame's last
+ * reported image is still whole for kdrt_job_copy_image). */
+static float *image_of(const kdrt__prog_frame *f, uint32_t spacing)
+{
+    return f->image + ((uint32_t)__builtin_ctz(spacing) & 1u) * 3 * (size_t)f->w * f->h;
+}
+
 static void interp_row(kdrt__prog_frame *f, uint32_t s, uint32_t y)
 {
     uint32_t w = f->w, h = f->h;
@@ -269,7 +277,7 @@ static void interp_row(kdrt__prog_frame *f, uint32_t s, uint32_t y)
     if (y == y0 || y == h - 1) y0 = y1 = y;
     float fy = y1 > y0 ? (float)(y - y0) / (float)(y1 - y0) : 0.0f;
     const float *r0 = f->canvas + 3 * (size_t)y0 * w, *r1 = f->canvas + 3 * (size_t)y1 * w;
-    float *out = f->image + 3 * (size_t)y * w;
+    float *out = image_of(f, s) + 3 * (size_t)y * w;
     bool thesis = f->interpolation == KDRT_INTERP_THESIS;
     for (uint32_t x = 0; x < w; x++) {
         const float *a = r0 + 3 * f->ix0[x], *b = r0 + 3 * f->ix1[x];
@@ -334,7 +342,7 @@ const float *kdrt__prog_view(const kdrt__prog_frame *f, const kdrt__phase *p)
 {
     switch (p->kind) {
     case KDRT__PHASE_TRACE: return p->spacing == 1 ? f->canvas : NULL;
-    case KDRT__PHASE_INTERP: return f->image;
+    case KDRT__PHASE_INTERP: return image_of(f, p->spacing);
     case KDRT__PHASE_ADAPTIVE: return f->aa;
     default: return NULL;
     }

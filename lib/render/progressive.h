@@ -33,7 +33,7 @@ typedef struct kdrt__prog_frame {
     uint32_t w, h;
     size_t capacity;          /* pixels the buffers below hold */
     float *canvas;            /* w*h*3 traced colours (only traced pixels are meaningful) */
-    float *image;             /* w*h*3 the interpolated image of the last interpolated level */
+    float *image;             /* 2 x w*h*3: interpolated images of alternate levels */
     float *cost;              /* w*h seconds each traced pixel took: the cost buffer */
     uint8_t *traced;          /* w*h times each pixel was traced this frame (for tests) */
     double *row_cost;         /* h: sum of cost over the traced pixels of row y */
@@ -79,7 +79,7 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
 bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
                     uint32_t y, const int32_t *cancel, kdrt__counters *counters);
 
-/* The image a finished phase leaves for display: image after INTERP, canvas after the TRACE
+/* The image a finished phase leaves for display: its half of image after INTERP, canvas after the TRACE
  * of spacing 1, aa after ADAPTIVE; NULL for phases that leave none. */
 const float *kdrt__prog_view(const kdrt__prog_frame *f, const kdrt__phase *p);
 

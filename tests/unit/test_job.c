@@ -2,7 +2,10 @@
  * exactly once in every finished frame (the thesis's appendix E holes) across many start /
  * restart / cancel cycles and 1, 2 and 4 threads, the finished image bit-identical to
  * kdrt_render(), cancellation from the callback, re-entrancy guards, the adaptive pass, and the
- * two interpolations. No assertion depends on timing. */
+ * two interpolations. No assertion depends on timing.
+ *
+ * The kD-tree builds and the kdrt_render() references run on one thread: they use OpenMP, which
+ * ThreadSanitizer cannot see through (false reports), while the jobs use pthreads only. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -20,6 +23,18 @@
 #include "testutil.h"
 
 /* ---- scenes ---- */
+
+/* Build on one thread and drop the caller's scene reference. */
+static kdrt_tree *build_serial(kdrt_scene *s)
+{
+    kdrt_build_options bo;
+    kdrt_build_options_init(&bo);
+    bo.threads = 1;
+    kdrt_tree *t = NULL;
+    assert_int_equal(kdrt_tree_build(s, &bo, &t), KDRT_OK);
+    kdrt_scene_release(s);
+    return t;
+}
 
 static void add_quad(kdrt_scene *s, const float p[12], uint32_t material)
 {
@@ -59,10 +74,7 @@ static kdrt_tree *small_scene(void)
     l.position[1] = 3.0f;
     l.position[2] = 2.0f;
     assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
-    kdrt_tree *t = NULL;
-    assert_int_equal(kdrt_tree_build(s, NULL, &t), KDRT_OK);
-    kdrt_scene_release(s);
-    return t;
+    return build_serial(s);
 }
 
 static kdrt_camera *small_camera(uint32_t w, uint32_t h)
@@ -79,7 +91,9 @@ static float *reference(kdrt_tree *t, const kdrt_camera *c, const kdrt_render_op
     assert_int_equal(kdrt_camera_get_lens(c, NULL, &w, &h), KDRT_OK);
     float *img = malloc((size_t)w * h * 3 * sizeof(float));
     assert_non_null(img);
-    assert_int_equal(kdrt_render(t, c, o, img, NULL), KDRT_OK);
+    kdrt_render_options serial = *o;
+    serial.threads = 1;   /* the image does not depend on it */
+    assert_int_equal(kdrt_render(t, c, &serial, img, NULL), KDRT_OK);
     return img;
 }
 
@@ -449,6 +463,42 @@ static void test_cycles(void **state)
     kdrt_tree_release(t);
 }
 
+/* A callback that cancels: no further reports, wait says cancelled, and the last reported image
+ * is still whole (the next level's interpolation writes the other image buffer). */
+static void test_cancel_from_callback(void **state)
+{
+    (void)state;
+    kdrt_tree *t = small_scene();
+    const uint32_t w = 90, h = 60;
+    kdrt_camera *c = small_camera(w, h);
+    for (int threads = 1; threads <= 4; threads *= 2)
+        for (int at = 0; at < 5; at++) {
+            kdrt_job_options o;
+            kdrt_job_options_init(&o);
+            o.render.threads = threads;
+            record r;
+            memset(&r, 0, sizeof r);
+            r.w = w;
+            r.h = h;
+            r.cancel_at = at;
+            kdrt_job *job = NULL;
+            assert_int_equal(kdrt_job_start(t, c, &o, record_cb, &r, &job), KDRT_OK);
+            assert_int_equal(kdrt_job_wait(job), KDRT_ERR_CANCELLED);
+            assert_int_equal(r.count, (uint32_t)at + 1);
+            assert_image_equal(job, r.images[at], w, h);
+            kdrt_job_stats st;
+            assert_int_equal(kdrt_job_get_stats(job, &st), KDRT_OK);
+            assert_int_equal(st.status, KDRT_ERR_CANCELLED);
+            uint32_t tw, th;
+            const uint8_t *traced = kdrt__job_traced(job, &tw, &th);
+            for (size_t i = 0; i < (size_t)w * h; i++) assert_true(traced[i] <= 1);
+            record_free(&r);
+            kdrt_job_destroy(job);
+        }
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
 /* Destroy while frames are running (ASan: nothing leaked; TSan: no race on teardown). */
 static void test_destroy_running(void **state)
 {
@@ -531,8 +581,8 @@ static void test_bunny_interpolation(void **state)
     if (!path) skip();
     kdrt_scene *s = NULL;
     assert_int_equal(kdrt_scene_load(path, NULL, &s), KDRT_OK);
-    kdrt_tree *t = NULL;
-    assert_int_equal(kdrt_tree_build(s, NULL, &t), KDRT_OK);
+    kdrt_scene_retain(s);
+    kdrt_tree *t = build_serial(s);
     const float eye[3] = {0, 0.1f, 1}, at[3] = {0, 0.1f, 0}, up[3] = {0, 1, 0};
     kdrt_camera *c = NULL;
     assert_int_equal(kdrt_camera_create(eye, at, up, 45.0f, 128, 128, &c), KDRT_OK);
@@ -578,6 +628,7 @@ int main(void)
         cmocka_unit_test(test_levels_thesis),
         cmocka_unit_test(test_equals_render),
         cmocka_unit_test(test_cycles),
+        cmocka_unit_test(test_cancel_from_callback),
         cmocka_unit_test(test_destroy_running),
         cmocka_unit_test(test_restart_scene_change),
         cmocka_unit_test(test_bunny_interpolation),
