@@ -106,6 +106,7 @@ static int latency_cb(void *user, const kdrt_job_progress *p)
 typedef struct result {
     int threads;
     double oneshot;                       /* median seconds */
+    double oneshot_best, full_best;       /* minimum seconds: the least disturbed runs */
     uint32_t levels;
     uint32_t spacing[KDRT_JOB_MAX_LEVELS];
     uint64_t pixels[KDRT_JOB_MAX_LEVELS];
@@ -183,10 +184,12 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
         kdrt_job_destroy(job);
     }
     r->oneshot = quantile(t, runs, 0.5);
+    r->oneshot_best = quantile(t, runs, 0.0);
     for (uint32_t l = 0; l < r->levels; l++) {
         r->level_time[l] = quantile(lt[l], runs, 0.5);
         r->balance[l] = quantile(bal[l], runs, 0.5);
     }
+    r->full_best = quantile(lt[r->levels - 1], runs, 0.0);
 
     /* Accuracy of each level's interpolated image, both interpolations. */
     for (int m = 0; m < 2; m++) {
@@ -265,8 +268,10 @@ static void print_table(const char *name, uint32_t w, uint32_t h, const result *
         printf("  %5u %7u %8llu %10.2f %11.3f %8.3f %11.5f %11.2f %12.5f %12.2f\n", l, r->spacing[l],
                (unsigned long long)r->pixels[l], r->level_time[l] * 1e3, r->level_time[l] / r->oneshot,
                r->balance[l], r->mae[0][l], r->psnr[0][l], r->mae[1][l], r->psnr[1][l]);
-    printf("  first image %.2f ms (target 5), full quality %.3f x one-shot (target 1.10)\n",
-           r->level_time[0] * 1e3, r->level_time[r->levels - 1] / r->oneshot);
+    printf("  first image %.2f ms (target 5), full quality %.3f x one-shot (target 1.10); best runs: "
+           "%.1f ms vs %.1f ms = %.3f x\n",
+           r->level_time[0] * 1e3, r->level_time[r->levels - 1] / r->oneshot, r->full_best * 1e3,
+           r->oneshot_best * 1e3, r->full_best / r->oneshot_best);
     if (r->lat_samples)
         printf("  camera change -> new coarse image: median %.2f ms, p99 %.2f ms, max %.2f ms (%d changes)\n",
                r->lat_median * 1e3, r->lat_p99 * 1e3, r->lat_max * 1e3, r->lat_samples);
@@ -282,10 +287,11 @@ static void print_json(const char *name, uint32_t w, uint32_t h, double load_s, 
 {
     printf("%s  {\"scene\": \"%s\", \"width\": %u, \"height\": %u, \"load_seconds\": %.3f, \"threads\": %d, "
            "\"oneshot_seconds\": %.6f, \"first_image_seconds\": %.6f, \"full_quality_seconds\": %.6f, "
-           "\"full_over_oneshot\": %.4f, \"latency\": {\"samples\": %d, \"median_seconds\": %.6f, "
+           "\"full_over_oneshot\": %.4f, \"oneshot_best_seconds\": %.6f, \"full_quality_best_seconds\": %.6f, \"latency\": {\"samples\": %d, \"median_seconds\": %.6f, "
            "\"p99_seconds\": %.6f, \"max_seconds\": %.6f}, \"levels\": [",
            first ? "" : ",\n", name, w, h, load_s, r->threads, r->oneshot, r->level_time[0],
-           r->level_time[r->levels - 1], r->level_time[r->levels - 1] / r->oneshot, r->lat_samples,
+           r->level_time[r->levels - 1], r->level_time[r->levels - 1] / r->oneshot, r->oneshot_best, r->full_best,
+           r->lat_samples,
            r->lat_median, r->lat_p99, r->lat_max);
     for (uint32_t l = 0; l < r->levels; l++) {
         printf("%s{\"level\": %u, \"spacing\": %u, \"pixels\": %llu, \"seconds\": %.6f, \"balance\": %.4f, "
