@@ -15,6 +15,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <errno.h>
+#include <limits.h>
+#include <unistd.h>
 
 enum { EXIT_USAGE = 1, EXIT_INPUT = 2, EXIT_OUTPUT = 3, EXIT_OTHER = 5 };
 
@@ -239,8 +242,33 @@ static kdrt_status render_frame(const kdrt_tree *tree, const kdrt_camera *cam, c
     return s;
 }
 
+/* `kdrender --mpi ...` runs the distributed renderer, kdrender-mpi (tools/mpi/), which lives next
+ * to this executable or on PATH; it accepts and ignores --mpi. The library itself stays MPI-free. */
+static int exec_mpi(char **argv)
+{
+    char self[PATH_MAX], path[PATH_MAX + 32];
+    ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+    if (n > 0) {
+        self[n] = '\0';
+        char *slash = strrchr(self, '/');
+        if (slash) {
+            *slash = '\0';
+            snprintf(path, sizeof path, "%s/mpi/kdrender-mpi", self);
+            if (access(path, X_OK) == 0) execv(path, argv);
+            snprintf(path, sizeof path, "%s/kdrender-mpi", self);
+            if (access(path, X_OK) == 0) execv(path, argv);
+        }
+    }
+    execvp("kdrender-mpi", argv);
+    fprintf(stderr, "kdrender: --mpi needs kdrender-mpi (build with meson -Dmpi=enabled): %s\n",
+            strerror(errno));
+    return 1;
+}
+
 int main(int argc, char **argv)
 {
+    for (int i = 1; i < argc; i++)
+        if (strcmp(argv[i], "--mpi") == 0) return exec_mpi(argv);
     const char *input = NULL, *output = NULL, *lights[MAX_LIGHTS], *materials[MAX_MATERIALS];
     int nlights = 0, nmaterials = 0;
     bool quiet = false, json = false, stats = false, have_eye = false, have_look = false, fit = false;
