@@ -19,6 +19,8 @@ enum { EXIT_USAGE = 1, EXIT_INPUT = 2, EXIT_OUTPUT = 3, EXIT_INVALID = 4, EXIT_O
 
 static void usage(FILE *f)
 {
+    kdrt_build_options defaults; /* the help states the library's own defaults */
+    kdrt_build_options_init(&defaults);
     fprintf(f,
             "usage: kdbuild INPUT.obj[.gz] -o OUTPUT.kdtree [options]\n"
             "       kdbuild --info FILE.kdtree [--json]\n"
@@ -44,7 +46,8 @@ static void usage(FILE *f)
             "\n"
             "exit status: 0 ok, 1 usage error, 2 input error (missing or malformed input),\n"
             "3 output error (unwritable output, disk full), 4 invalid .kdtree file, 5 other failure\n",
-            1.0, 1.5, 0.2);
+            (double)defaults.cost_traversal, (double)defaults.cost_intersect,
+            (double)defaults.empty_bonus);
 }
 
 static int fail(int code, const char *what)
