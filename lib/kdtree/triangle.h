@@ -115,6 +115,8 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
     /* scaled barycentrics: 2D edge functions */
     float U = Cx * By - Cy * Bx;
     float V = Ax * Cy - Ay * Cx;
+    /* most rejections are decided by two edges; W only when U and V agree (or one is 0) */
+    if ((U < 0.0f && V > 0.0f) | (U > 0.0f && V < 0.0f)) return 0;
     float W = Bx * Ay - By * Ax;
     if (KDRT__UNLIKELY((U == 0.0f) | (V == 0.0f) | (W == 0.0f))) {
         /* exact products in double decide the sign of a (near-)zero edge function */
