@@ -13,6 +13,8 @@
  *       --brute N         budget of double-precision ray/triangle tests for judging the
  *                         disagreements (default 1e9; 0 = do not judge)
  *       --seed S          seed of the bounce directions (default 1)
+ *       --dump N          print the first N judged closest-hit disagreements per ray set to
+ *                         stderr (ray, both hits, the brute force's closest triangle and t)
  *       --no-embree       libkdrt only
  *
  * Output: one JSON array, one object per scene, on stdout; progress on stderr.
@@ -56,6 +58,7 @@
 
 #define MAX_RUNS 64
 #define MAX_THREADS 8
+#define KD_PI 3.14159265358979323846
 
 static double now(void)
 {
@@ -65,7 +68,7 @@ static double now(void)
 }
 
 typedef struct options {
-    int size, runs, warmup, builds, threads_max, inside, embree;
+    int size, runs, warmup, builds, threads_max, inside, embree, dump;
     float zoom;
     double brute;
     uint64_t seed;
@@ -119,7 +122,7 @@ static void primary_rays(const float lo[3], const float hi[3], const options *o,
         c[a] = 0.5 * ((double)lo[a] + hi[a]);
         r2 += 0.25 * ((double)hi[a] - lo[a]) * ((double)hi[a] - lo[a]);
     }
-    double fov = o->inside ? 70.0 : 45.0, tan_half = tan(0.5 * fov * M_PI / 180.0);
+    double fov = o->inside ? 70.0 : 45.0, tan_half = tan(0.5 * fov * KD_PI / 180.0);
     if (o->inside) {
         double f[3] = {-1.0, -0.15, 0.05};
         memcpy(fwd, f, sizeof f);
@@ -193,7 +196,7 @@ static void bounce_rays(const kdrt_scene *scene, const ray_set *prim, const kdrt
         cross3(nrm, helper, t1);
         normalize3(t1);
         cross3(nrm, t1, t2);
-        double rad = sqrt(rng_unit(&rng)), phi = 2.0 * M_PI * rng_unit(&rng);
+        double rad = sqrt(rng_unit(&rng)), phi = 2.0 * KD_PI * rng_unit(&rng);
         double dx = rad * cos(phi), dy = rad * sin(phi), dz = sqrt(fmax(0.0, 1.0 - dx * dx - dy * dy));
         double off = fmax(ldexp(scale, -18), ldexp(1.0, -100));
         kdrt_ray *q = &s->rays[k++];
@@ -304,12 +307,17 @@ static double tri_t(const float *pos, const uint32_t *tri, const kdrt_ray *r)
     return t;
 }
 
-static double brute_closest(const float *pos, const uint32_t *idx, size_t nt, const kdrt_ray *r)
+static double brute_closest(const float *pos, const uint32_t *idx, size_t nt, const kdrt_ray *r,
+                            size_t *prim)
 {
     double best = INFINITY;
+    *prim = (size_t)-1;
     for (size_t f = 0; f < nt; f++) {
         double t = tri_t(pos, &idx[3 * f], r);
-        if (t >= 0 && t < best) best = t;
+        if (t >= 0 && t < best) {
+            best = t;
+            *prim = f;
+        }
     }
     return best;
 }
@@ -343,7 +351,7 @@ typedef struct verdict {
 /* Judge up to budget / triangles of the disagreeing rays listed in which[0..nd). */
 static verdict judge(const kdrt_scene *scene, const ray_set *s, const size_t *which, size_t nd, int any,
                      const kdrt_hit *hk, const kdrt_hit *he, const uint8_t *ok, const uint8_t *oe,
-                     double budget)
+                     double budget, int dump)
 {
     verdict v = {nd, 0, 0, 0, 0, 0};
     kdrt_scene_info info;
@@ -366,9 +374,21 @@ static verdict judge(const kdrt_scene *scene, const ray_set *s, const size_t *wh
             a = ok[i] == truth;
             b = oe[i] == truth;
         } else {
-            double best = brute_closest(pos, idx, nt, r);
+            size_t bp;
+            double best = brute_closest(pos, idx, nt, r, &bp);
             a = hit_right(pos, idx, r, &hk[i], best);
             b = hit_right(pos, idx, r, &he[i], best);
+            if (j < dump) {
+                double tk = hk[i].prim != KDRT_INVALID_ID ? tri_t(pos, &idx[3 * (size_t)hk[i].prim], r) : -1;
+                double te = he[i].prim != KDRT_INVALID_ID ? tri_t(pos, &idx[3 * (size_t)he[i].prim], r) : -1;
+#pragma omp critical
+                fprintf(stderr,
+                        "  ray %zu org %.9g %.9g %.9g dir %.9g %.9g %.9g: libkdrt prim %d t %.9g (double %.9g)%s, "
+                        "Embree prim %d t %.9g (double %.9g)%s, brute force prim %lld t %.9g\n",
+                        i, r->org[0], r->org[1], r->org[2], r->dir[0], r->dir[1], r->dir[2], (int)hk[i].prim,
+                        (double)hk[i].t, tk, a ? " right" : "", (int)he[i].prim, (double)he[i].t, te,
+                        b ? " right" : "", bp == (size_t)-1 ? -1LL : (long long)bp, best);
+            }
         }
         kr += a && !b;
         er += b && !a;
@@ -591,7 +611,7 @@ static int bench_scene(const char *path, const options *o)
                     }
                     if (!agree) which[nd++] = i;
                 }
-                verdict v = o->brute > 0 ? judge(scene, s, which, nd, any, hk, he, ok, oe, o->brute)
+                verdict v = o->brute > 0 ? judge(scene, s, which, nd, any, hk, he, ok, oe, o->brute, o->dump)
                                          : (verdict){nd, 0, 0, 0, 0, 0};
                 printf(", \"kdrt_hits\": %zu, \"embree_hits\": %zu, \"same_hit\": %zu", kd_hits, em_hits, same_hit);
                 if (!any) printf(", \"same_prim\": %zu, \"same_t\": %zu", same_prim, same_t);
@@ -626,13 +646,13 @@ static int bench_scene(const char *path, const options *o)
 static void usage(void)
 {
     fprintf(stderr, "usage: bench_embree_secondary [--size N] [--runs N] [--warmup N] [--builds N] "
-                    "[--threads-max P] [--view outside|inside] [--zoom F] [--brute N] [--seed S] "
+                    "[--threads-max P] [--view outside|inside] [--zoom F] [--brute N] [--seed S] [--dump N] "
                     "[--no-embree] SCENE.obj ...\n");
 }
 
 int main(int argc, char **argv)
 {
-    options o = {512, 5, 1, 3, 2, 0, 1, 0.5f, 1e9, 1};
+    options o = {512, 5, 1, 3, 2, 0, 1, 0, 0.5f, 1e9, 1};
     const char *files[256];
     int nfiles = 0, status = 0;
     for (int i = 1; i < argc; i++) {
@@ -647,6 +667,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--zoom") && more) o.zoom = (float)atof(argv[++i]);
         else if (!strcmp(a, "--brute") && more) o.brute = atof(argv[++i]);
         else if (!strcmp(a, "--seed") && more) o.seed = strtoull(argv[++i], NULL, 10);
+        else if (!strcmp(a, "--dump") && more) o.dump = atoi(argv[++i]);
         else if (!strcmp(a, "--no-embree")) o.embree = 0;
         else if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             usage();
