@@ -1,10 +1,26 @@
 /* triangle.c - precomputation of the 48-byte triangle records (see triangle.h).
  *
- * Choice of the default test (KDRT__TRI_DEFAULT): see BENCHMARKS.md and the figures recorded at
- * the end of this comment by tests/bench/bench_rays (--tri-test both).
- *   watertight (Woop et al. 2013): 0 leaks on vertex/edge-aimed rays of closed meshes;
- *   projection (Wald 2004): leaks on shared edges and vertices.
- * The measured figures are in the block comment above kdrt__tris_build below. */
+ * Choice of the default test (KDRT__TRI_DEFAULT = watertight), measured with
+ *     bench_rays --runs 5 --leaks 30000 dragon.obj armadillo.obj stanford-bunny.obj
+ *     bench_rays --runs 5 --leaks 0 --view inside sibenik/sibenik.obj sponza-dabrovic.obj.gz
+ * (SAH tree of kdrt_build_options_init, 512x512 primary rays, 1 thread, Mrays per CPU-second,
+ * shared and heavily loaded 2-core machine; leaks: rays aimed exactly at vertices and edges of
+ * the closed meshes, see tests/bench/bench_rays.c):
+ *
+ *                      closest hit           any hit            leaks
+ *                      watertight  Wald      watertight  Wald   watertight  Wald
+ *     dragon 100k      3.33        3.42      2.61        2.87   0           1321 (4.4%)
+ *     armadillo 100k   3.17        3.25      2.12        2.28   0           2067 (6.9%)
+ *     bunny 69k        4.14        3.99      3.26        3.50   (open mesh: 6 and 1785)
+ *     sibenik (inside) 4.96        5.42      3.61        4.33   -
+ *     sponza (inside)  4.75        4.99      5.34        6.19   -
+ *
+ * The projection test is within noise on the scanned meshes (-4% to +3% closest hit) and 5-10%
+ * faster on the interiors (large triangles, where its early t test rejects cheaply), but it leaks
+ * 4-7% of rays aimed at shared vertices and edges; the watertight test leaks none (also none in
+ * tests/unit/test_traverse.c on dragon, armadillo, a quantized icosphere and a cube). Neither
+ * wins on both counts, and a leak is a visible hole, so the watertight test is the default;
+ * KDRT_TRI_TEST_WALD switches at compile time. */
 #include "kdtree/triangle.h"
 
 #include <string.h>

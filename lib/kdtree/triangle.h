@@ -18,8 +18,8 @@
  *                         equations. Fewer operations, but each triangle rounds its own
  *                         barycentrics, so rays through shared edges can miss both triangles.
  *
- * Measured (BENCHMARKS.md, bench_rays): the watertight test is the default; see the comment
- * above KDRT__TRI_DEFAULT in triangle.c for the figures. Define KDRT_TRI_TEST_WALD to make the
+ * Measured with tests/bench/bench_rays: the watertight test is the default; see the comment
+ * at the top of triangle.c for the figures. Define KDRT_TRI_TEST_WALD to make the
  * projection test the default instead.
  *
  * The rounding arguments require that a*b - c*d is evaluated as two rounded products and a
