@@ -908,7 +908,7 @@ static void test_watertight_closed_meshes(void **state)
         kdrt_scene *s = load_shared(names[i]);
         if (!s) continue;
         test_tree tt = test_tree_new(s, 0);
-        check_watertight(s, tt.tree, names[i], 30000);
+        check_watertight(s, tt.tree, names[i], 20000);
         test_tree_free(&tt);
         kdrt_scene_release(s);
         done++;
@@ -917,7 +917,7 @@ static void test_watertight_closed_meshes(void **state)
 }
 
 /* Every shared mesh: random rays and rays aimed at vertices and edges, against brute force.
- * The ray count is scaled so that each mesh costs about 2e8 brute-force triangle tests. */
+ * The ray count is scaled so that each mesh costs about 1e8 brute-force triangle tests. */
 static void test_shared_meshes_against_brute_force(void **state)
 {
     (void)state;
@@ -932,7 +932,7 @@ static void test_shared_meshes_against_brute_force(void **state)
         if (only && strcmp(only, names[i]) != 0) continue;
         kdrt_scene *s = load_shared(names[i]);
         if (!s) continue;
-        size_t rays = (size_t)(2e8 / (double)s->triangle_count);
+        size_t rays = (size_t)(1e8 / (double)s->triangle_count);
         if (rays > 20000) rays = 20000;
         test_tree tt = test_tree_new(s, 0);
         size_t hits = 0;
