@@ -1,7 +1,7 @@
 #!/bin/sh
 # Install the Debian packages libkdrt needs, when missing. Needs root (or sudo) the first time.
 set -e
-PKGS="meson ninja-build pkg-config gcc g++ libcglm-dev libstb-dev libcmocka-dev libxxhash-dev zlib1g-dev libembree-dev python3 python3-numpy python3-pytest python3-pip libopenmpi-dev openmpi-bin python3-mpi4py libglfw3-dev libgl-dev xvfb xauth xdotool clang libclang-rt-14-dev"
+PKGS="meson ninja-build pkg-config gcc g++ libcglm-dev libstb-dev libcmocka-dev libxxhash-dev zlib1g-dev libembree-dev python3 python3-numpy python3-pytest python3-pip libopenmpi-dev openmpi-bin python3-mpi4py libglfw3-dev libgl-dev xvfb xauth xdotool clang libclang-rt-14-dev libomp-14-dev"
 missing=""
 for p in $PKGS; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
