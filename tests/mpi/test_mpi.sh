@@ -78,9 +78,14 @@ on_disk=$(ls "$T/kill" | grep -c '^f_.*png$')
 if grep -q '^end complete' "$J"; then
     echo "note: the run finished before the kill (machine too fast); the resume check is weaker"
 fi
-if [ $rc -ne 0 ] && grep -q 'unfinished' "$T/kill.err" && [ "$on_disk" -lt 40 ]; then
+# Rank 0 lists the unfinished frames when mpirun sends it SIGTERM; on a loaded machine mpirun may
+# escalate to SIGKILL first (exit 137), and then only the journal survives: the resumed run below
+# must report them ("previous run ... did not finish"), which is checked separately.
+if [ $rc -ne 0 ] && [ "$on_disk" -lt 40 ] && grep -q 'unfinished' "$T/kill.err"; then
     ok "killed rank 1 (pid $victim): exit $rc, $on_disk of 40 frames on disk, unfinished frames listed"
     grep -A3 'unfinished' "$T/kill.err" | sed 's/^/     /'
+elif [ $rc -ne 0 ] && [ "$on_disk" -lt 40 ] && ! grep -q '^end complete' "$J"; then
+    ok "killed rank 1 (pid $victim): exit $rc, $on_disk of 40 frames on disk; rank 0 was killed before it could list them (journal kept)"
 else
     bad "killed run: exit $rc, $on_disk on disk"; cat "$T/kill.err"
 fi
