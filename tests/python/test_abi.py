@@ -73,6 +73,10 @@ def _wrapper_names():
         "kdrt_tree_save": [".save("], "kdrt_tree_load": ["Tree.load"],
         "kdrt_tree_verify_file": ["verify_file"], "kdrt_tree_file_info": ["file_info"],
         "kdrt_scene_hash": [".hash"], "kdrt_tree_scene_hash": ["scene_hash"],
+        "kdrt_job_options_init": ["JobOptions(", "kdrt.Job("], "kdrt_job_start": ["kdrt.Job("],
+        "kdrt_job_restart": [".restart("], "kdrt_job_cancel": [".cancel()"],
+        "kdrt_job_wait": [".wait()"], "kdrt_job_copy_image": [".image()"],
+        "kdrt_job_get_stats": [".stats", ".running"], "kdrt_job_destroy": [".close()"],
     }
 
 

@@ -21,10 +21,12 @@ Lifetimes. Scene, Tree and Camera own one reference to their C object and drop i
 (or at the end of a `with` block, or when garbage-collected). A Tree keeps its scene alive; the
 arrays Scene.positions and Scene.indices keep the scene alive while they exist.
 """
+import atexit
 import collections
 import ctypes
 import math
 import os
+import threading
 import weakref
 
 import numpy as np
@@ -37,7 +39,8 @@ __all__ = [
     "FormatError", "VersionError", "ChecksumError", "CancelledError", "UnsupportedError",
     "InvalidStateError", "LimitError", "InternalError",
     "Material", "Light", "Scene", "Tree", "Camera", "Hits", "Hit", "SceneInfo", "TreeStats",
-    "RenderOptions", "RenderStats", "render", "render_tile", "write_image", "read_pfm",
+    "RenderOptions", "RenderStats", "render", "render_tile", "Job", "JobOptions", "JobStats",
+    "JobLevel", "Progress", "write_image", "read_pfm",
     "verify_file", "file_info", "version", "version_string", "library_path", "INVALID_ID",
 ]
 
@@ -144,6 +147,36 @@ def _check(status):
 
 def _closed(what):
     return InvalidStateError(_lib.ERR_INVALID_STATE, "%s is closed" % what)
+
+
+class _CallbackGuard:
+    """Runs a Python callback that C calls (Tree.build's progress, a Job's callback). An exception
+    cannot unwind through the C frames, so the first one is kept, the C side is told to stop (the
+    callback returns 1, "cancel"), and the Python caller re-raises it once C has returned. After
+    a failure, later calls return 1 without running the callback again."""
+
+    def __init__(self):
+        self.failures = []
+
+    @property
+    def failed(self):
+        return bool(self.failures)
+
+    def call(self, fn, *args):
+        if self.failures:
+            return 1
+        try:
+            return 1 if fn(*args) else 0
+        except BaseException as e:  # re-raised by reraise() in the thread that waits for C
+            self.failures.append(e)
+            return 1
+
+    def reraise(self):
+        """Raise the kept exception (once; the guard is then clear for the next C call)."""
+        if self.failures:
+            e = self.failures[0]
+            del self.failures[:]
+            raise e
 
 
 _lib._missing_error = lambda name: UnsupportedError(
@@ -657,25 +690,19 @@ class Tree:
                 raise TypeError("Tree.build() got an unexpected option %r" % key)
             setattr(opts, key, value)
         opts.threads = int(threads)
-        failures = []
+        guard = _CallbackGuard()
         callback = None
         if progress is not None:
             def on_progress(user, fraction):
-                if failures:
-                    return 1
-                try:
-                    return 1 if progress(fraction) else 0
-                except BaseException as e:  # cancel the build, re-raise after it returns
-                    failures.append(e)
-                    return 1
+                return guard.call(progress, fraction)
             callback = _lib.progress_fn(on_progress)  # referenced until the call returns
             opts.progress = callback
         h = _lib.tree_p()
         status = _C.kdrt_tree_build(scene._h, ctypes.byref(opts), ctypes.byref(h))
-        if failures:
+        if guard.failed:
             if h:
                 _C.kdrt_tree_release(h)
-            raise failures[0]
+            guard.reraise()
         _check(status)
         return cls(h)
 
@@ -996,13 +1023,18 @@ class RenderOptions(_lib.kdrt_render_options):
         super().__init__()
         _C.kdrt_render_options_init(ctypes.byref(self))
         for key, value in fields.items():
-            if key == "aa_mode" and isinstance(value, str):
-                value = _AA[value]
-            elif key == "schedule" and isinstance(value, str):
-                value = _SCHEDULES[value]
-            elif key == "shadows":
-                value = int(bool(value))
-            _set_fields(self, {key: value}, "RenderOptions")
+            _set_render_field(self, key, value, "RenderOptions")
+
+
+def _set_render_field(opts, key, value, what):
+    """Set one kdrt_render_options field, accepting the names of the enumerations."""
+    if key == "aa_mode" and isinstance(value, str):
+        value = _AA[value]
+    elif key == "schedule" and isinstance(value, str):
+        value = _SCHEDULES[value]
+    elif key == "shadows":
+        value = int(bool(value))
+    _set_fields(opts, {key: value}, what)
 
 
 _AA = {"off": _lib.AA_OFF, "adaptive": _lib.AA_ADAPTIVE, "jitter": _lib.AA_JITTER,
@@ -1089,3 +1121,361 @@ def read_pfm(path):
     pixels = np.frombuffer(parts[3], dtype=dtype, count=w * h * channels)
     img = pixels.reshape(h, w, channels)[::-1].astype(np.float32)
     return np.repeat(img, 3, axis=2) if channels == 1 else img
+
+
+# ------------------------------------------------------------------------------------------
+# Progressive render jobs
+# ------------------------------------------------------------------------------------------
+_INTERPOLATIONS = {"bilinear": _lib.INTERP_BILINEAR, "thesis": _lib.INTERP_THESIS}
+_JOB_FIELDS = ("grid_spacing", "interpolation", "pieces_per_thread")
+
+
+class JobOptions(_lib.kdrt_job_options):
+    """kdrt_job_options starting from kdrt_job_options_init(): JobOptions(grid_spacing=16,
+    interpolation="thesis", pieces_per_thread=4, threads=2, aa_mode="adaptive", ...). The three
+    job fields are set on the job options; every other keyword is a field of the embedded render
+    options (.render, as RenderOptions takes them). render= copies a whole RenderOptions first."""
+
+    def __init__(self, render=None, **fields):
+        super().__init__()
+        _C.kdrt_job_options_init(ctypes.byref(self))
+        if render is not None:
+            if not isinstance(render, _lib.kdrt_render_options):
+                raise TypeError("render must be a kdrt.RenderOptions, not %s"
+                                % type(render).__name__)
+            ctypes.memmove(ctypes.byref(self.render), ctypes.byref(render),
+                           ctypes.sizeof(_lib.kdrt_render_options))
+        self.update(**fields)
+
+    def update(self, **fields):
+        """Set fields in place (as the constructor takes them); returns self."""
+        for key, value in fields.items():
+            if key == "interpolation" and isinstance(value, str):
+                try:
+                    value = _INTERPOLATIONS[value.lower()]
+                except KeyError:
+                    raise ValueError("interpolation must be one of %s, not %r"
+                                     % (", ".join(_INTERPOLATIONS), value)) from None
+            if key in _JOB_FIELDS:
+                setattr(self, key, value)
+            else:
+                _set_render_field(self.render, key, value, "JobOptions")
+        return self
+
+    def copy(self):
+        out = JobOptions()
+        ctypes.memmove(ctypes.byref(out), ctypes.byref(self), ctypes.sizeof(self))
+        return out
+
+
+def _job_options(options, fields):
+    """A new JobOptions from options (None, JobOptions or RenderOptions) with fields applied."""
+    if options is None:
+        return JobOptions(**fields)
+    if isinstance(options, _lib.kdrt_job_options):
+        out = JobOptions()
+        ctypes.memmove(ctypes.byref(out), ctypes.byref(options), ctypes.sizeof(out))
+        return out.update(**fields)
+    if isinstance(options, _lib.kdrt_render_options):
+        return JobOptions(render=options, **fields)
+    raise TypeError("options must be a kdrt.JobOptions or kdrt.RenderOptions, not %s"
+                    % type(options).__name__)
+
+
+class Progress:
+    """What a Job's callback receives after each level of a frame: frame (1, then +1 per
+    restart), level (0 = the coarsest grid), spacing (grid spacing; 1 = every pixel traced; 0 =
+    the adaptive supersampling pass), final (True on the frame's full-quality image, its last
+    report), width, height, pixels_traced and rays (so far in this frame), seconds (since the
+    frame started), balance (busiest worker's tracing time / mean, 1 = even), and image: an
+    (height, width, 3) float32 COPY of the level's interpolated image (the library's own buffer
+    is valid only during the call), or None when the Job was created with images=False."""
+
+    __slots__ = ("frame", "level", "spacing", "final", "width", "height", "pixels_traced",
+                 "rays", "seconds", "balance", "image")
+
+    def __init__(self, p, image):
+        self.frame, self.level, self.spacing = p.frame, p.level, p.spacing
+        self.final = bool(p.final)
+        self.width, self.height = p.width, p.height
+        self.pixels_traced, self.rays = p.pixels_traced, p.rays
+        self.seconds, self.balance = p.seconds, p.balance
+        self.image = image
+
+    def __repr__(self):
+        return ("Progress(frame=%d, level=%d, spacing=%d, final=%s, %dx%d, pixels_traced=%d, "
+                "rays=%d, seconds=%.4f, balance=%.3f)"
+                % (self.frame, self.level, self.spacing, self.final, self.width, self.height,
+                   self.pixels_traced, self.rays, self.seconds, self.balance))
+
+
+JobLevel = _lib.kdrt_job_level
+
+
+class JobStats:
+    """Statistics of a job's current or last frame (kdrt_job_stats): frame, threads,
+    pixels_traced, render (RenderStats: ray counts and seconds so far), levels (a list of
+    JobLevel: spacing, pixels, seconds, busy_max, busy_mean, predicted; one per finished level),
+    status (the kdrt_status code) and state: "finished", "cancelled", "running" or, when the frame
+    could not start, the status name."""
+
+    __slots__ = ("frame", "threads", "status", "state", "pixels_traced", "render", "levels")
+
+    def __init__(self, st):
+        self.frame, self.threads, self.status = st.frame, st.threads, st.status
+        self.state = {_lib.OK: "finished", _lib.ERR_CANCELLED: "cancelled",
+                      _lib.ERR_INVALID_STATE: "running"}.get(st.status) or status_name(st.status)
+        self.pixels_traced = st.pixels_traced
+        self.render = RenderStats()
+        ctypes.memmove(ctypes.byref(self.render), ctypes.byref(st.render),
+                       ctypes.sizeof(self.render))
+        self.levels = []
+        for i in range(min(st.level_count, _lib.JOB_MAX_LEVELS)):
+            lv = JobLevel()
+            ctypes.memmove(ctypes.byref(lv), ctypes.byref(st.levels[i]), ctypes.sizeof(lv))
+            self.levels.append(lv)
+
+    @property
+    def level_count(self):
+        return len(self.levels)
+
+    def to_dict(self):
+        return {"frame": self.frame, "threads": self.threads, "status": self.status,
+                "state": self.state, "pixels_traced": self.pixels_traced,
+                "render": self.render.to_dict(), "levels": [lv.to_dict() for lv in self.levels]}
+
+    def __repr__(self):
+        return "JobStats(%r)" % (self.to_dict(),)
+
+
+def _job_trampoline(callback, images, guard, inside):
+    """The C callback of a Job. It references only what it needs (not the Job), so a Job
+    without other references is destroyed when dropped. inside[0] is the id of the thread
+    running the callback, so that Job methods can refuse what C forbids there."""
+
+    def deliver(p):
+        r = p.contents
+        image = None
+        if images:
+            image = np.empty((r.height, r.width, 3), np.float32)
+            ctypes.memmove(image.ctypes.data, r.rgb, image.nbytes)
+        return callback(Progress(r, image))
+
+    def trampoline(user, p):
+        inside[0] = threading.get_ident()
+        try:
+            return guard.call(deliver, p)
+        finally:
+            inside[0] = None
+
+    return _lib.job_fn(trampoline)
+
+
+_LIVE_JOBS = weakref.WeakSet()
+
+
+@atexit.register
+def _close_live_jobs():
+    # Worker threads must not call into an interpreter that is finalising.
+    for job in list(_LIVE_JOBS):
+        try:
+            job.close()
+        except Exception:
+            pass
+
+
+class Job:
+    """A progressive render job (kdrt_job): renders camera's image of tree's scene on its own
+    worker threads, coarse grid first (every grid_spacing-th pixel traced, the rest
+    interpolated), then finer levels down to every pixel; the last image of a frame is
+    bit-identical to kdrt.render() with the same options.
+
+        job = kdrt.Job(tree, camera, callback, grid_spacing=32, interpolation="bilinear",
+                       threads=0, aa_mode="off", ...)     # or options=JobOptions(...)
+
+    The call returns at once. callback(progress) is called after each level with a Progress, on
+    one of the job's worker threads (never the caller's, never two at once); returning True
+    cancels the frame. An exception raised by the callback cancels the frame too and is
+    re-raised by the next wait() (or restart()). Inside the callback, cancel(), image() and
+    stats work; wait(), restart() and close() raise InvalidStateError. images=False leaves
+    Progress.image None (no per-level copy).
+
+    wait() returns True when the frame was rendered completely and False when it was cancelled.
+    close() (or the end of a `with` block, or garbage collection) cancels and frees the job."""
+
+    def __init__(self, tree, camera, callback=None, options=None, images=True, **fields):
+        self._handle = None
+        self._cfunc = None
+        if not isinstance(tree, Tree):
+            raise TypeError("tree must be a kdrt.Tree, not %s" % type(tree).__name__)
+        if not isinstance(camera, Camera):
+            raise TypeError("camera must be a kdrt.Camera, not %s" % type(camera).__name__)
+        if callback is not None and not callable(callback):
+            raise TypeError("callback must be callable or None, not %s"
+                            % type(callback).__name__)
+        opts = _job_options(options, fields)
+        self._guard = _CallbackGuard()
+        self._inside = [None]
+        cfunc = _lib.job_fn()  # NULL: no callback
+        if callback is not None:
+            cfunc = _job_trampoline(callback, bool(images), self._guard, self._inside)
+        _, w, h = camera.lens
+        handle = _lib.job_p()
+        # The C function object must outlive the C job: it is kept on self until close().
+        self._cfunc = cfunc
+        _check(_C.kdrt_job_start(tree._h, camera._h, ctypes.byref(opts), cfunc, None,
+                                 ctypes.byref(handle)))
+        self._handle = handle
+        self._options = opts
+        self._size = (w, h)
+        _LIVE_JOBS.add(self)
+
+    @classmethod
+    def start(cls, tree, camera, callback=None, options=None, **fields):
+        """The same as Job(tree, camera, callback, options, **fields)."""
+        return cls(tree, camera, callback, options, **fields)
+
+    # -- lifetime ----------------------------------------------------------------------
+    @property
+    def _h(self):
+        if not self._handle:
+            raise _closed("job")
+        return self._handle
+
+    @property
+    def closed(self):
+        return not self._handle
+
+    def _refuse_in_callback(self, what):
+        if self._inside[0] is not None and self._inside[0] == threading.get_ident():
+            raise InvalidStateError(_lib.ERR_INVALID_STATE,
+                                    "Job.%s: called from the job's callback" % what)
+
+    def close(self):
+        """Cancel the frame, stop the worker threads and free the job (waits for a running
+        callback to return). Safe to call twice; InvalidStateError from the callback. An
+        exception the callback raised and no wait() re-raised is dropped."""
+        self._refuse_in_callback("close")
+        h = self._handle
+        if h:
+            _C.kdrt_job_destroy(h)  # the GIL is released: a running callback can finish
+            self._handle = None
+        self._cfunc = None
+        _LIVE_JOBS.discard(self)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            if self._handle and self._inside[0] == threading.get_ident():
+                # Dropped by its own callback: C cannot destroy a job from its callback, so
+                # another thread does it once the callback has returned.
+                h, cfunc, self._handle = self._handle, self._cfunc, None
+                threading.Thread(target=lambda: (_C.kdrt_job_destroy(h), cfunc),
+                                 daemon=True).start()
+                return
+            self.close()
+        except Exception:
+            pass
+
+    def __repr__(self):
+        if self.closed:
+            return "<kdrt.Job closed>"
+        return "<kdrt.Job %dx%d, %s>" % (self._size[0], self._size[1],
+                                         "running" if self.running else "idle")
+
+    # -- frames ------------------------------------------------------------------------
+    def cancel(self):
+        """Ask the current frame to stop and return at once (wait() waits for it). No further
+        callbacks are made for the frame. Allowed from the callback."""
+        _C.kdrt_job_cancel(self._h)
+
+    def wait(self):
+        """Block (with the GIL released) until the current frame has finished or stopped.
+        Returns True when it was rendered completely, False when it was cancelled (cancel(), a
+        callback returning True, restart()). Re-raises an exception the frame's callback
+        raised; raises the error when the frame could not start."""
+        self._refuse_in_callback("wait")
+        status = _C.kdrt_job_wait(self._h)
+        self._guard.reraise()
+        if status == _lib.OK:
+            return True
+        if status == _lib.ERR_CANCELLED:
+            return False
+        raise _error(status)
+
+    def restart(self, camera=None, options=None, **fields):
+        """Cancel the current frame, wait for it to stop and start a new one (frame number + 1).
+        camera: a new Camera (copied; the size may change), or None to keep the previous one.
+        options / keyword fields: as for Job(); keywords are applied over the job's current
+        options (restart(grid_spacing=8) changes only that). The thread count cannot change.
+        If the stopped frame's callback raised, that exception is raised here and no new frame
+        starts (call restart() again)."""
+        self._refuse_in_callback("restart")
+        h = self._h
+        if camera is not None and not isinstance(camera, Camera):
+            raise TypeError("camera must be a kdrt.Camera or None, not %s"
+                            % type(camera).__name__)
+        opts = None
+        if options is not None or fields:
+            base = self._options if options is None else options
+            threads = self._options.render.threads
+            opts = _job_options(base, fields)
+            if "threads" in fields and int(fields["threads"]) != threads:
+                raise ValueError("Job.restart: the thread count is fixed when the job starts "
+                                 "(%d); use a new Job" % threads)
+            opts.render.threads = threads
+        size = self._size if camera is None else camera.lens[1:]
+        _C.kdrt_job_cancel(h)
+        _C.kdrt_job_wait(h)
+        self._guard.reraise()
+        status = _C.kdrt_job_restart(h, None if camera is None else camera._h,
+                                     None if opts is None else ctypes.byref(opts))
+        if status != _lib.ERR_INVALID_ARGUMENT:
+            # Rejected options leave the job as it was; any later failure has installed the
+            # camera already (copy_image then refuses: no image of the new frame yet).
+            self._size = tuple(size)
+            if opts is not None:
+                self._options = opts
+        _check(status)
+
+    @property
+    def running(self):
+        """True while the current frame is being rendered."""
+        st = _lib.kdrt_job_stats()
+        status = _C.kdrt_job_get_stats(self._h, ctypes.byref(st))
+        if status == _lib.ERR_INVALID_STATE:
+            return True
+        _check(status)
+        return st.status == _lib.ERR_INVALID_STATE  # read from the callback: still running
+
+    @property
+    def options(self):
+        """A copy of the job's current JobOptions."""
+        return self._options.copy()
+
+    def image(self):
+        """A copy of the most recently reported image of the current frame, (height, width, 3)
+        float32. Allowed when the job is idle (after wait()) and from the callback; raises
+        InvalidStateError while it runs or before its first report."""
+        w, h = self._size
+        img = np.empty((h, w, 3), np.float32)
+        cw, ch = ctypes.c_uint32(), ctypes.c_uint32()
+        _check(_C.kdrt_job_copy_image(self._h, img.ctypes.data, ctypes.byref(cw),
+                                      ctypes.byref(ch)))
+        if (cw.value, ch.value) != (w, h):  # the size bookkeeping above is wrong: a bug here
+            raise InternalError(_lib.ERR_INTERNAL, "Job.image: the job's image is %dx%d, "
+                                "expected %dx%d" % (cw.value, ch.value, w, h))
+        return img
+
+    @property
+    def stats(self):
+        """JobStats of the current or last frame. Allowed when idle and from the callback;
+        InvalidStateError while the job runs."""
+        st = _lib.kdrt_job_stats()
+        _check(_C.kdrt_job_get_stats(self._h, ctypes.byref(st)))
+        return JobStats(st)

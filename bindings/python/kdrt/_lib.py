@@ -63,6 +63,11 @@ IMAGE_PNG = 1
 IMAGE_PPM = 2
 IMAGE_PFM = 3
 
+INTERP_BILINEAR = 0
+INTERP_THESIS = 1
+
+JOB_MAX_LEVELS = 16
+
 kdrt_status = c_int  # a C enum with negative values: int on every ABI we build for
 
 
@@ -268,6 +273,60 @@ class kdrt_render_stats(_Struct):
     ]
 
 
+class kdrt_job_options(_Struct):
+    _fields_ = [
+        ("render", kdrt_render_options),
+        ("grid_spacing", c_uint32),
+        ("interpolation", c_int32),
+        ("pieces_per_thread", c_uint32),
+        ("reserved", c_uint32),
+    ]
+
+
+class kdrt_job_progress(_Struct):
+    _fields_ = [
+        ("frame", c_uint32),
+        ("level", c_uint32),
+        ("spacing", c_uint32),
+        ("final", c_int32),
+        ("width", c_uint32),
+        ("height", c_uint32),
+        ("pixels_traced", c_uint64),
+        ("rays", c_uint64),
+        ("seconds", c_double),
+        ("balance", c_double),
+        ("rgb", POINTER(c_float)),  # borrowed, valid only during the callback
+    ]
+
+
+# The callback receives a pointer to the progress record (valid during the call only).
+job_fn = ctypes.CFUNCTYPE(c_int, c_void_p, POINTER(kdrt_job_progress))
+
+
+class kdrt_job_level(_Struct):
+    _fields_ = [
+        ("spacing", c_uint32),
+        ("reserved", c_uint32),
+        ("pixels", c_uint64),
+        ("seconds", c_double),
+        ("busy_max", c_double),
+        ("busy_mean", c_double),
+        ("predicted", c_double),
+    ]
+
+
+class kdrt_job_stats(_Struct):
+    _fields_ = [
+        ("frame", c_uint32),
+        ("level_count", c_uint32),
+        ("threads", c_int32),
+        ("status", c_int32),
+        ("pixels_traced", c_uint64),
+        ("render", kdrt_render_stats),
+        ("levels", kdrt_job_level * JOB_MAX_LEVELS),
+    ]
+
+
 # Sizes in bytes on LP64, as the C ABI lays the structs out; tests/python/test_abi.py asserts
 # ctypes agrees (and tests/unit/test_status.c pins the ones the C side checks).
 STRUCT_SIZES = {
@@ -282,6 +341,10 @@ STRUCT_SIZES = {
     "kdrt_ray_batch": 48,
     "kdrt_render_options": 88,
     "kdrt_render_stats": 64,
+    "kdrt_job_options": 88 + 16,
+    "kdrt_job_progress": 64,
+    "kdrt_job_level": 48,
+    "kdrt_job_stats": 24 + 64 + 16 * 48,
 }
 
 f32p = POINTER(c_float)
@@ -368,6 +431,16 @@ FUNCTIONS = [
     ("kdrt_render_tile", [tree_p, camera_p, POINTER(kdrt_render_options), c_uint32, c_uint32,
                           c_uint32, c_uint32, c_void_p, POINTER(kdrt_render_stats)], kdrt_status),
     ("kdrt_image_write", [c_char_p, c_void_p, c_uint32, c_uint32, c_int], kdrt_status),
+    # progressive render jobs (the callback argument may be None: no callback)
+    ("kdrt_job_options_init", [POINTER(kdrt_job_options)], None),
+    ("kdrt_job_start", [tree_p, camera_p, POINTER(kdrt_job_options), job_fn, c_void_p,
+                        POINTER(job_p)], kdrt_status),
+    ("kdrt_job_restart", [job_p, camera_p, POINTER(kdrt_job_options)], kdrt_status),
+    ("kdrt_job_cancel", [job_p], None),
+    ("kdrt_job_wait", [job_p], kdrt_status),
+    ("kdrt_job_copy_image", [job_p, c_void_p, u32p, u32p], kdrt_status),
+    ("kdrt_job_get_stats", [job_p, POINTER(kdrt_job_stats)], kdrt_status),
+    ("kdrt_job_destroy", [job_p], None),
 ]
 
 
