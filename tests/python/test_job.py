@@ -158,12 +158,16 @@ def test_callback_returning_true_cancels(tree, cam):
 def test_cancel_from_callback_and_caller(tree, cam):
     holder = []
 
+    ready = threading.Event()  # the job starts before Job() returns: wait for holder
+
     def cb(p):
+        ready.wait(60)
         if holder:
             holder[0].cancel()
 
     job = kdrt.Job(tree, cam, cb, threads=2)
     holder.append(job)
+    ready.set()
     assert job.wait() is False
     assert job.stats.level_count == 1
     holder.clear()
@@ -254,7 +258,10 @@ def test_in_callback_rules(tree, cam):
     results = {}
     holder = []
 
+    ready = threading.Event()
+
     def cb(p):
+        ready.wait(60)
         job = holder[0]
         if p.level == 0:
             for name, fn in (("wait", job.wait), ("restart", job.restart), ("close", job.close)):
@@ -269,6 +276,7 @@ def test_in_callback_rules(tree, cam):
 
     job = kdrt.Job(tree, cam, cb, threads=2)
     holder.append(job)
+    ready.set()
     assert job.wait()
     holder.clear()
     assert "callback" in results["wait"] and "callback" in results["restart"]
