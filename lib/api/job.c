@@ -76,7 +76,10 @@ struct kdrt_job {
     /* Reports: prepared in the serial step, delivered by worker 0. */
     bool report_pending;
     kdrt_job_progress report;
-    const float *last_image; /* image of the last delivered report, NULL before any */
+    bool interp_phases;      /* the frame interpolates each level (only with a callback) */
+    bool have_image;         /* a report was delivered in this frame */
+    const float *last_image; /* its image; NULL: the level last_spacing, interpolated on demand */
+    uint32_t last_spacing;
     uint32_t level;          /* levels finished in this frame */
     kdrt_job_stats stats;
 };
@@ -200,7 +203,7 @@ static void serial_step(kdrt_job *job)
         }
     }
     const float *view = kdrt__prog_view(f, p);
-    if (view) {
+    if (view || (p->kind == KDRT__PHASE_TRACE && !job->interp_phases)) {
         kdrt_job_level *l = &st->levels[job->level < KDRT_JOB_MAX_LEVELS ? job->level : KDRT_JOB_MAX_LEVELS - 1];
         l->seconds = now;
         kdrt_job_progress *r = &job->report;
@@ -249,6 +252,8 @@ static void deliver_report(kdrt_job *job)
 {
     job->report_pending = false;
     job->last_image = job->report.rgb;
+    job->last_spacing = job->report.spacing;
+    job->have_image = true;
     if (!job->callback) return;
     in_callback = job;
     int r = job->callback(job->user, &job->report);
@@ -270,8 +275,9 @@ static void run_frame(kdrt_job *job, worker *w)
             uint32_t k = __atomic_fetch_add(&job->next_piece, 1, __ATOMIC_RELAXED);
             if (k >= f->piece_n) break;
             bool ok = true;
+            float *scratch = f->scratch + 6 * (size_t)f->w * k;
             for (uint32_t i = f->piece_start[k]; ok && i < f->piece_start[k + 1]; i++)
-                ok = kdrt__prog_row(&job->ctx, f, p, f->rows[i], &job->cancel, &w->counters);
+                ok = kdrt__prog_row(&job->ctx, f, p, f->rows[i], &job->cancel, scratch, &w->counters);
             if (!ok) break;
         }
         w->busy += kdrt__now() - t0;
@@ -338,6 +344,8 @@ static kdrt_status launch(kdrt_job *job)
                                    adaptive);
     }
     job->last_image = NULL;
+    job->have_image = false;
+    job->interp_phases = job->callback != NULL;
     uint32_t frame = job->stats.frame + 1;
     memset(&job->stats, 0, sizeof job->stats);
     job->stats.frame = frame;
@@ -348,7 +356,7 @@ static kdrt_status launch(kdrt_job *job)
         return s;
     }
     job->stats.status = KDRT_ERR_INVALID_STATE;
-    job->phase_count = kdrt__prog_phases(job->opt.grid_spacing, adaptive, job->phases);
+    job->phase_count = kdrt__prog_phases(job->opt.grid_spacing, adaptive, job->interp_phases, job->phases);
     job->phase = 0;
     job->level = 0;
     job->report_pending = false;
@@ -512,9 +520,18 @@ kdrt_status kdrt_job_copy_image(const kdrt_job *job, float *rgb_out, uint32_t *w
     CHECK_ARG(job && rgb_out, "kdrt_job_copy_image: %s is NULL", !job ? "job" : "rgb_out");
     if (!readable(job))
         return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: the job is running");
-    const float *img = in_callback == job ? job->report.rgb : job->last_image;
-    if (!img) return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: no image reported yet");
-    memcpy(rgb_out, img, (size_t)job->frame.w * job->frame.h * 3 * sizeof(float));
+    if (in_callback == job) {
+        memcpy(rgb_out, job->report.rgb, (size_t)job->frame.w * job->frame.h * 3 * sizeof(float));
+    } else if (!job->have_image) {
+        return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: no image reported yet");
+    } else if (job->last_image) {
+        memcpy(rgb_out, job->last_image, (size_t)job->frame.w * job->frame.h * 3 * sizeof(float));
+    } else {
+        /* A frame without a callback skipped the INTERP phases (see launch): the level's image
+         * is made now, from the canvas, which the idle job no longer writes. */
+        kdrt_status s = kdrt__prog_interp_image(&job->frame, job->last_spacing, rgb_out);
+        if (s != KDRT_OK) return s;
+    }
     if (width) *width = job->frame.w;
     if (height) *height = job->frame.h;
     kdrt__clear_error();

@@ -30,7 +30,7 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     }
     /* Per-row and per-column buffers: cheap, always reallocated to the exact size. */
     free(f->row_cost); free(f->row_traced); free(f->rows); free(f->pred);
-    free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start);
+    free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start); free(f->scratch);
     f->row_cost = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_cost);
     f->row_traced = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_traced);
     f->rows = kdrt__malloc_array((size_t)h + 1, sizeof *f->rows);
@@ -39,9 +39,10 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     f->ix1 = kdrt__malloc_array(w, sizeof *f->ix1);
     f->fx = kdrt__malloc_array(w, sizeof *f->fx);
     f->piece_start = kdrt__malloc_array((size_t)pieces + 1, sizeof *f->piece_start);
+    f->scratch = kdrt__malloc_array((size_t)pieces * w, 6 * sizeof *f->scratch);
     f->piece_capacity = pieces;
     if (!f->row_cost || !f->row_traced || !f->rows || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
-        !f->piece_start)
+        !f->piece_start || !f->scratch)
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
     if (adaptive) {
         size_t nc = ((size_t)w + 1) * ((size_t)h + 1);
@@ -68,17 +69,17 @@ void kdrt__prog_frame_free(kdrt__prog_frame *f)
     free(f->canvas); free(f->image); free(f->cost); free(f->traced);
     free(f->row_cost); free(f->row_traced); free(f->corners); free(f->aa);
     free(f->rows); free(f->pred); free(f->piece_start);
-    free(f->ix0); free(f->ix1); free(f->fx);
+    free(f->ix0); free(f->ix1); free(f->fx); free(f->scratch);
     memset(f, 0, sizeof *f);
 }
 
-uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, kdrt__phase *out)
+uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase *out)
 {
     uint32_t n = 0;
     for (uint32_t s = s0; s >= 1; s /= 2) {
         kdrt__phase t = {KDRT__PHASE_TRACE, s, s == s0};
         out[n++] = t;
-        if (s > 1) {
+        if (s > 1 && interp) {
             kdrt__phase i = {KDRT__PHASE_INTERP, s, false};
             out[n++] = i;
         }
@@ -133,6 +134,20 @@ static void split(kdrt__prog_frame *f, uint32_t pieces)
     f->piece_start[pieces] = f->row_n;
 }
 
+/* Per column x of level s: the neighbouring grid columns x0 <= x <= x1 and fx = (x - x0) /
+ * (x1 - x0), with x0 = x1 and fx = 0 exactly when x is a grid column. */
+static void columns(uint32_t w, uint32_t s, uint32_t *ix0, uint32_t *ix1, float *fx)
+{
+    for (uint32_t x = 0; x < w; x++) {
+        uint32_t x0 = x / s * s;
+        uint32_t x1 = x0 + s < w - 1 ? x0 + s : w - 1;
+        if (x == x0 || x == w - 1) x0 = x1 = x;
+        ix0[x] = x0;
+        ix1[x] = x1;
+        fx[x] = x1 > x0 ? (float)(x - x0) / (float)(x1 - x0) : 0.0f;
+    }
+}
+
 void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
 {
     uint32_t w = f->w, h = f->h;
@@ -168,18 +183,12 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
         break;
     }
     case KDRT__PHASE_INTERP: {
+        /* One work item per band of rows [y0, y0 + s) between two grid rows (see interp_band). */
         uint32_t s = p->spacing;
-        for (uint32_t x = 0; x < w; x++) {
-            uint32_t x0 = x / s * s;
-            uint32_t x1 = x0 + s < w - 1 ? x0 + s : w - 1;
-            if (x == x0 || x == w - 1) x0 = x1 = x;
-            f->ix0[x] = x0;
-            f->ix1[x] = x1;
-            f->fx[x] = x1 > x0 ? (float)(x - x0) / (float)(x1 - x0) : 0.0f;
-        }
-        for (uint32_t y = 0; y < h; y++) {
+        columns(w, s, f->ix0, f->ix1, f->fx);
+        for (uint32_t y = 0; y < h; y += s) {
             f->rows[f->row_n] = y;
-            f->pred[f->row_n++] = 1.0;
+            f->pred[f->row_n++] = (double)(y + s < h ? s : h - y);
         }
         break;
     }
@@ -203,6 +212,14 @@ static bool cancelled(const int32_t *cancel)
     return __atomic_load_n(cancel, __ATOMIC_RELAXED) != 0;
 }
 
+/* Pixels timed together: one clock read per group instead of per pixel. A clock_gettime costs
+ * about 23 ns here (vDSO, tsc clock source), a showcase pixel about 150 ns, so timing every
+ * pixel alone was a 10-15 % overhead on the frame; per group of 8 it is under 2 %. Each pixel
+ * of a group gets the group's mean cost: the cost buffer is then exact per row and per group,
+ * which is all the planner uses (it sums rows). The cancel flag is read once per group too, so a
+ * cancelled level stops within 8 pixels. */
+#define GROUP 8u
+
 static bool trace_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
                       uint32_t y, const int32_t *cancel, kdrt__counters *counters)
 {
@@ -210,33 +227,49 @@ static bool trace_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kd
     bool old_row = !p->first && on_grid(y, f->h, 2 * s);
     uint32_t step = old_row ? 2 * s : s;
     bool last_col = !old_row && (w - 1) % s != 0;
+    bool centre_ray = ctx->opt.aa_mode == KDRT_AA_ADAPTIVE;
+    float *cost_row = f->cost + (size_t)y * w;
+    uint8_t *traced_row = f->traced + (size_t)y * w;
+    float *canvas_row = f->canvas + 3 * (size_t)y * w;
     double row = 0.0, t = kdrt__now();
-    uint32_t n = 0;
+    uint32_t n = 0, group[GROUP], g = 0;
     for (uint32_t x = old_row ? s : 0;; x += step) {
+        bool end = false;
         if (x >= w) {
-            if (!last_col) break;
-            x = w - 1;            /* the extra last column of a new row */
-            last_col = false;
-            step = w;             /* and nothing after it */
+            if (!last_col) end = true;
+            else {
+                x = w - 1;        /* the extra last column of a new row */
+                last_col = false;
+                step = w;         /* and nothing after it */
+            }
         } else if (old_row && x == w - 1) {
-            break;                /* traced at a coarser level */
+            end = true;           /* traced at a coarser level */
         }
-        if (cancelled(cancel)) return false;
-        size_t i = (size_t)y * w + x;
+        if (g == GROUP || (end && g)) {
+            double t1 = kdrt__now();
+            float per = (float)((t1 - t) / g);
+            for (uint32_t k = 0; k < g; k++) cost_row[group[k]] = per;
+            row += t1 - t;
+            t = t1;
+            n += g;
+            g = 0;
+        }
+        if (end) break;
+        if (g == 0 && cancelled(cancel)) {
+            f->row_cost[y] += row;
+            f->row_traced[y] += n;
+            return false;
+        }
         /* The adaptive mode's levels preview with one centre ray (its own pass comes last);
          * the other modes shade each pixel exactly as kdrt_render() does. */
-        if (ctx->opt.aa_mode == KDRT_AA_ADAPTIVE) {
+        if (centre_ray) {
             counters->primary++;
-            kdrt__trace_camera(ctx, (float)x + 0.5f, (float)y + 0.5f, f->canvas + 3 * i, counters);
+            kdrt__trace_camera(ctx, (float)x + 0.5f, (float)y + 0.5f, canvas_row + 3 * x, counters);
         } else {
-            kdrt__sample_pixel(ctx, x, y, f->canvas + 3 * i, counters);
+            kdrt__sample_pixel(ctx, x, y, canvas_row + 3 * x, counters);
         }
-        double t1 = kdrt__now();
-        f->cost[i] = (float)(t1 - t);
-        row += t1 - t;
-        t = t1;
-        f->traced[i]++;
-        n++;
+        traced_row[x]++;
+        group[g++] = x;
     }
     f->row_cost[y] += row;
     f->row_traced[y] += n;
@@ -270,48 +303,110 @@ static float *image_of(const kdrt__prog_frame *f, uint32_t spacing)
     return f->image + ((uint32_t)__builtin_ctz(spacing) & 1u) * 3 * (size_t)f->w * f->h;
 }
 
-static void interp_row(kdrt__prog_frame *f, uint32_t s, uint32_t y)
+/* The thesis weights are not separable: each pixel is evaluated from its four corners. */
+static void interp_row_thesis(const float *canvas, uint32_t w, uint32_t h, uint32_t s, uint32_t y,
+                              const uint32_t *ix0, const uint32_t *ix1, const float *fxs, float *out)
 {
-    uint32_t w = f->w, h = f->h;
     uint32_t y0 = y / s * s, y1 = y0 + s < h - 1 ? y0 + s : h - 1;
     if (y == y0 || y == h - 1) y0 = y1 = y;
     float fy = y1 > y0 ? (float)(y - y0) / (float)(y1 - y0) : 0.0f;
-    const float *r0 = f->canvas + 3 * (size_t)y0 * w, *r1 = f->canvas + 3 * (size_t)y1 * w;
-    float *out = image_of(f, s) + 3 * (size_t)y * w;
-    bool thesis = f->interpolation == KDRT_INTERP_THESIS;
+    const float *r0 = canvas + 3 * (size_t)y0 * w, *r1 = canvas + 3 * (size_t)y1 * w;
     for (uint32_t x = 0; x < w; x++) {
-        const float *a = r0 + 3 * f->ix0[x], *b = r0 + 3 * f->ix1[x];
-        const float *c = r1 + 3 * f->ix0[x], *d = r1 + 3 * f->ix1[x];
-        float fx = f->fx[x];
+        const float *a = r0 + 3 * ix0[x], *b = r0 + 3 * ix1[x];
+        const float *c = r1 + 3 * ix0[x], *d = r1 + 3 * ix1[x];
+        float fx = fxs[x];
         float *o = out + 3 * x;
         if (fx == 0.0f && fy == 0.0f) {
             o[0] = a[0]; o[1] = a[1]; o[2] = a[2];   /* a traced pixel */
-        } else if (thesis) {
+        } else {
             float wt[4];
             thesis_weights(fx, fy, wt);
             for (int k = 0; k < 3; k++) o[k] = wt[0] * a[k] + wt[1] * b[k] + wt[2] * c[k] + wt[3] * d[k];
-        } else {
-            /* Bilinear: weights (1-fx)(1-fy), fx(1-fy), (1-fx)fy, fx fy on the four surrounding
-             * traced pixels, evaluated as two lerps along x and one along y. Exact at traced
-             * pixels and continuous across cells, so refining never makes a pixel jump. */
-            for (int k = 0; k < 3; k++) {
-                float top = a[k] + fx * (b[k] - a[k]);
-                float bottom = c[k] + fx * (d[k] - c[k]);
-                o[k] = top + fy * (bottom - top);
-            }
         }
     }
 }
 
+/* A grid row interpolated along x: traced pixels copied, the others a + fx (b - a). */
+static void interp_x(const float *src, uint32_t w, const uint32_t *ix0, const uint32_t *ix1,
+                     const float *fxs, float *dst)
+{
+    for (uint32_t x = 0; x < w; x++) {
+        const float *a = src + 3 * ix0[x], *b = src + 3 * ix1[x];
+        float fx = fxs[x];
+        float *o = dst + 3 * x;
+        if (fx == 0.0f) {
+            o[0] = a[0]; o[1] = a[1]; o[2] = a[2];
+        } else {
+            for (int k = 0; k < 3; k++) o[k] = a[k] + fx * (b[k] - a[k]);
+        }
+    }
+}
+
+/* Interpolate the rows [y0, y0 + s) of the image (y0 a multiple of s) into out (the whole
+ * image). Bilinear: weights (1-fx)(1-fy), fx(1-fy), (1-fx)fy, fx fy on the four surrounding
+ * traced pixels, evaluated as a lerp along x on the two bounding grid rows and one along y
+ * between them. Separating it this way does the x lerps once per band instead of once per row
+ * (per pixel about one multiply-add per channel, vectorisable), with the same floating-point
+ * expressions as before: top = a + fx (b - a), out = top + fy (bottom - top). Exact at traced
+ * pixels and continuous across cells, so refining never makes a pixel jump. scratch holds 6 w
+ * floats. */
+static void interp_band(const float *canvas, uint32_t w, uint32_t h, uint32_t s, uint32_t y0,
+                        bool thesis, const uint32_t *ix0, const uint32_t *ix1, const float *fx,
+                        float *scratch, float *out)
+{
+    uint32_t y1 = y0 + s < h - 1 ? y0 + s : h - 1;
+    uint32_t yend = y0 + s < h ? y0 + s : h;
+    if (thesis) {
+        for (uint32_t y = y0; y < yend; y++)
+            interp_row_thesis(canvas, w, h, s, y, ix0, ix1, fx, out + 3 * (size_t)y * w);
+        return;
+    }
+    size_t rw = 3 * (size_t)w;
+    float *top = scratch, *bottom = scratch + rw;
+    interp_x(canvas + (size_t)y0 * rw, w, ix0, ix1, fx, top);
+    if (y1 > y0) interp_x(canvas + (size_t)y1 * rw, w, ix0, ix1, fx, bottom);
+    for (uint32_t y = y0; y < yend; y++) {
+        float *o = out + (size_t)y * rw;
+        if (y == y0) {
+            memcpy(o, top, rw * sizeof(float));
+        } else if (y == y1) {
+            memcpy(o, bottom, rw * sizeof(float));   /* the last image row, traced */
+        } else {
+            float fy = (float)(y - y0) / (float)(y1 - y0);
+            for (size_t k = 0; k < rw; k++) o[k] = top[k] + fy * (bottom[k] - top[k]);
+        }
+    }
+}
+
+kdrt_status kdrt__prog_interp_image(const kdrt__prog_frame *f, uint32_t s, float *out)
+{
+    uint32_t w = f->w, h = f->h;
+    uint32_t *ix = kdrt__malloc_array((size_t)w, 2 * sizeof *ix);
+    float *fx = kdrt__malloc_array((size_t)w, 7 * sizeof *fx);   /* fx and the scratch rows */
+    if (!ix || !fx) {
+        free(ix);
+        free(fx);
+        return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory interpolating a %ux%u image", w, h);
+    }
+    columns(w, s, ix, ix + w, fx);
+    for (uint32_t y0 = 0; y0 < h; y0 += s)
+        interp_band(f->canvas, w, h, s, y0, f->interpolation == KDRT_INTERP_THESIS, ix, ix + w, fx,
+                    fx + w, out);
+    free(ix);
+    free(fx);
+    return KDRT_OK;
+}
+
 bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
-                    uint32_t y, const int32_t *cancel, kdrt__counters *counters)
+                    uint32_t y, const int32_t *cancel, float *scratch, kdrt__counters *counters)
 {
     uint32_t w = f->w;
     switch (p->kind) {
     case KDRT__PHASE_TRACE: return trace_row(ctx, f, p, y, cancel, counters);
     case KDRT__PHASE_INTERP:
         if (cancelled(cancel)) return false;
-        interp_row(f, p->spacing, y);
+        interp_band(f->canvas, w, f->h, p->spacing, y, f->interpolation == KDRT_INTERP_THESIS,
+                    f->ix0, f->ix1, f->fx, scratch, image_of(f, p->spacing));
         return true;
     case KDRT__PHASE_CORNERS: {
         /* The same corner rays as kdrt_render()'s adaptive pass 1 (frame.c). */

@@ -52,10 +52,12 @@ typedef struct kdrt__prog_frame {
     double predicted_total;   /* sum of pred over the phase, seconds (0 when unknown) */
 
     /* Interpolation tables of the current INTERP phase, per column: the neighbouring grid
-     * columns x0 <= x <= x1 and fx = (x - x0) / (x1 - x0) (0 when x is a grid column). */
+     * columns x0 <= x <= x1 and fx = (x - x0) / (x1 - x0) (0 when x is a grid column). An
+     * INTERP phase's work items are bands of rows [y0, y0 + s) (rows[] holds the y0). */
     uint32_t *ix0, *ix1;      /* w */
     float *fx;                /* w */
     int32_t interpolation;    /* kdrt_interpolation */
+    float *scratch;           /* pieces x 6 w floats: the INTERP rows of piece k at 6 w k */
 } kdrt__prog_frame;
 
 /* Make the buffers hold a w x h frame (adaptive: with corner and AA buffers). Contents are
@@ -65,19 +67,28 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
 void kdrt__prog_frame_free(kdrt__prog_frame *f);
 
 /* The phases of a frame whose first grid spacing is s0: TRACE/INTERP per level down to
- * spacing 1 (no INTERP at spacing 1: every pixel is traced), then CORNERS and ADAPTIVE when
- * adaptive. Returns the number written to out (at most KDRT__MAX_PHASES). */
-uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, kdrt__phase *out);
+ * spacing 1 (no INTERP at spacing 1: every pixel is traced; none at all when !interp: a job
+ * without a callback has no one to show the levels to, and kdrt__prog_interp_image makes the
+ * image of a level on demand), then CORNERS and ADAPTIVE when adaptive. Returns the number
+ * written to out (at most KDRT__MAX_PHASES). */
+uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase *out);
 
 /* Plan phase p into f->rows / f->piece_start with `pieces` pieces. TRACE pieces have equal
  * predicted time from the cost buffer of the previous level (uniform cost per pixel for the
  * first level); INTERP pieces equal row counts. */
 void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces);
 
-/* Do phase p for image row (or corner row) y. Returns false when *cancel became nonzero
- * during the row (the row is then partly done; the frame is being abandoned). */
+/* Do phase p for work item y: an image row (TRACE, ADAPTIVE), a corner row (CORNERS) or the
+ * band of rows starting at y (INTERP, using scratch: 6 w floats of the caller's own). Returns
+ * false when *cancel became nonzero during it (it is then partly done; the frame is being
+ * abandoned). Tracing reads the cancel flag every few pixels. */
 bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
-                    uint32_t y, const int32_t *cancel, kdrt__counters *counters);
+                    uint32_t y, const int32_t *cancel, float *scratch, kdrt__counters *counters);
+
+/* The interpolated image of level s (w*h*3 floats into out), computed serially from the canvas:
+ * valid once level s was traced, whatever finer levels did since (they never re-trace the
+ * pixels of level s). The same values as that level's INTERP phase. */
+kdrt_status kdrt__prog_interp_image(const kdrt__prog_frame *f, uint32_t s, float *out);
 
 /* The image a finished phase leaves for display: its half of image after INTERP, canvas after the TRACE
  * of spacing 1, aa after ADAPTIVE; NULL for phases that leave none. */
