@@ -416,3 +416,19 @@ def test_job_cycles_do_not_leak(tree):
 
     assert growth(cycle, warmup=50, count=300) < LIMIT
     small.close()
+
+
+def test_readme_job_example(tree, cam, capsys):
+    import os
+    import re
+    from conftest import SOURCE_ROOT
+    with open(os.path.join(SOURCE_ROOT, "bindings", "python", "README.md")) as f:
+        blocks = re.findall(r"```python\n(.*?)```", f.read(), re.S)
+    code = [b for b in blocks if "kdrt.Job(" in b]
+    assert code, "README.md has no Job example"
+    ref = kdrt.render(tree, cam)  # before the example orbits the (shared) camera
+    ns = {"kdrt": kdrt, "tree": tree, "camera": cam.share()}
+    exec(compile(code[0], "README.md", "exec"), ns)
+    assert np.array_equal(ns["image"], ref)
+    assert ns["job"].closed and capsys.readouterr().out.count("True") == 2
+    ns["camera"].close()
