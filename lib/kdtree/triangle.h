@@ -97,6 +97,17 @@ static inline void kdrt__wt_ray_init(kdrt__wt_ray *r, const float org[3], const 
 /* Watertight test (Woop et al. 2013, fig. 2, without backface culling)                        */
 /* ------------------------------------------------------------------------------------------ */
 
+/* Distance along the ray to the plane of the triangle p[0..8] (see the watertight test). */
+static inline double kdrt__tri_plane_t(const float *p, const kdrt__wt_ray *r)
+{
+    const double e1x = (double)p[3] - p[0], e1y = (double)p[4] - p[1], e1z = (double)p[5] - p[2];
+    const double e2x = (double)p[6] - p[0], e2y = (double)p[7] - p[1], e2z = (double)p[8] - p[2];
+    const double nx = e1y * e2z - e1z * e2y, ny = e1z * e2x - e1x * e2z, nz = e1x * e2y - e1y * e2x;
+    const double ox = (double)p[0] - r->org[0], oy = (double)p[1] - r->org[1], oz = (double)p[2] - r->org[2];
+    const float *d = r->org_dir + 3;
+    return (ox * nx + oy * ny + oz * nz) / ((double)d[0] * nx + (double)d[1] * ny + (double)d[2] * nz);
+}
+
 /* Hit of the ray with the triangle for t in [tnear, tfar]: writes t and the barycentrics of
  * vertices 1 and 2 (hit = (1-u-v) v0 + u v1 + v v2) and returns 1, else returns 0. */
 static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_ray *r, float tnear,
@@ -128,11 +139,28 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
     if (((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f))) return 0;
     const float det = U + V + W;
     if (det == 0.0f) return 0; /* ray in the triangle's plane, or a degenerate triangle */
-    const float T = U * (r->sz * az) + V * (r->sz * bz) + W * (r->sz * cz);
+    /* The inside test has decided the hit; t is not taken from the paper's scaled
+     * T = U*Sz*az + V*Sz*bz + W*Sz*cz. Each edge function carries an absolute error of about
+     * eps * |products|, i.e. eps * L^2 for a triangle of size L, while det is the projected area:
+     * for a large, long or obliquely seen triangle close to the origin (interiors: sponza,
+     * sibenik) T/det lost up to 2.6e-3 of t. Instead t is the plane distance
+     * ((v0 - org) . n) / (dir . n), n = (v1 - v0) x (v2 - v0), in double: the differences of
+     * floats are exact there and the products nearly so, so t is correct to a few ulp of float
+     * whenever the hit is not grazing (where any t is ill-conditioned). Cost, measured with
+     * callgrind on bench_rays (dragon, 256^2): +3% instructions in closest hit, +2% any hit. */
+    double t = kdrt__tri_plane_t(p, r);
+    /* The hit point lies in the triangle, so its t lies within the vertices' extent along the
+     * dominant axis, [min, max] of Sz * (az, bz, cz). Where the inside test and the plane
+     * disagree (a grazing triangle at a vertex or edge the ray passes by rounding) this keeps t
+     * consistent with the decision, and with the cells holding the triangle, which the
+     * traversal's early exit relies on. */
+    const float za = r->sz * az, zb = r->sz * bz, zc = r->sz * cz;
+    const float zlo = fminf(za, fminf(zb, zc)), zhi = fmaxf(za, fmaxf(zb, zc));
+    t = t < (double)zlo ? (double)zlo : t;
+    t = t > (double)zhi ? (double)zhi : t;
+    if (!(t >= (double)tnear && t <= (double)tfar)) return 0; /* NaN (dir . n == 0) misses */
     const float rcp = 1.0f / det;
-    const float t = T * rcp;
-    if (!(t >= tnear && t <= tfar)) return 0;
-    *t_out = t;
+    *t_out = (float)t;
     *u_out = V * rcp;
     *v_out = W * rcp;
     return 1;

@@ -948,6 +948,107 @@ static void test_shared_meshes_against_brute_force(void **state)
     if (!done) skip();
 }
 
+/* Exact-ish distance to the plane of triangle f in double (Cramer's rule on the promoted
+ * float vertices, independent of lib/kdtree/triangle.h); also returns |cos| of the angle between
+ * the ray and the normal, to leave out grazing hits where t itself is ill-conditioned. */
+static double ref_plane_t(const kdrt_scene *s, size_t f, const kdrt_ray *ray, double *cosine)
+{
+    const float *v[3];
+    tri_vertices(s, f, v);
+    double e1[3], e2[3], w[3], n[3];
+    for (int a = 0; a < 3; a++) {
+        e1[a] = (double)v[1][a] - (double)v[0][a];
+        e2[a] = (double)v[2][a] - (double)v[0][a];
+        w[a] = (double)v[0][a] - (double)ray->org[a];
+    }
+    n[0] = e1[1] * e2[2] - e1[2] * e2[1];
+    n[1] = e1[2] * e2[0] - e1[0] * e2[2];
+    n[2] = e1[0] * e2[1] - e1[1] * e2[0];
+    double dn = 0, wn = 0, dd = 0, nn = 0;
+    for (int a = 0; a < 3; a++) {
+        dn += (double)ray->dir[a] * n[a];
+        wn += w[a] * n[a];
+        dd += (double)ray->dir[a] * ray->dir[a];
+        nn += n[a] * n[a];
+    }
+    *cosine = fabs(dn) / sqrt(dd * nn);
+    return wn / dn;
+}
+
+/* Regression: t used to come from the sheared edge functions (T / det of Woop et al.), which on
+ * the large, obliquely seen triangles of interiors lost up to 2.6e-3 relative (sponza, sibenik;
+ * found against Embree by bench_embree_secondary). Rays from points inside sibenik's box, and
+ * bounces leaving the hit surfaces (short t next to large triangles, the worst case), must have
+ * t within 1e-5 relative of the double-precision plane distance of the triangle hit. */
+static void test_t_accuracy_on_interior(void **state)
+{
+    (void)state;
+    kdrt_scene *s = load_shared("sibenik/sibenik.obj");
+    if (!s) skip();
+    kdrt_tree *tree = NULL;
+    assert_int_equal(kdrt_tree_build(s, NULL, &tree), KDRT_OK);
+    rng r = {0x5eed1234u};
+    size_t checked = 0, bad = 0;
+    double worst = 0;
+    for (int i = 0; i < 40000; i++) {
+        kdrt_ray ray;
+        for (int a = 0; a < 3; a++) {
+            float lo = tree->bounds_min[a], hi = tree->bounds_max[a];
+            ray.org[a] = rng_range(&r, lo + 0.25f * (hi - lo), hi - 0.25f * (hi - lo));
+            ray.dir[a] = rng_range(&r, -1.0f, 1.0f);
+        }
+        ray.tnear = 0.0f;
+        ray.tfar = INFINITY;
+        for (int bounce = 0; bounce < 2; bounce++) {
+            kdrt_hit hit;
+            assert_int_equal(kdrt_tree_intersect(tree, &ray, &hit), KDRT_OK);
+            if (hit.prim == KDRT_INVALID_ID) break;
+            double cosine, tr = ref_plane_t(s, hit.prim, &ray, &cosine);
+            if (cosine > 0.05) {
+                double rel = fabs((double)hit.t - tr) / fabs(tr);
+                if (rel > worst) worst = rel;
+                if (rel > 1e-5) {
+                    if (bad < 5)
+                        fprintf(stderr, "t error %.3g: org %a %a %a dir %a %a %a prim %u t %.9g, double %.9g\n",
+                                rel, ray.org[0], ray.org[1], ray.org[2], ray.dir[0], ray.dir[1], ray.dir[2],
+                                hit.prim, hit.t, tr);
+                    bad++;
+                }
+                checked++;
+            }
+            /* leave the surface by 2^-18 of the coordinates' magnitude (the renderer's offset)
+             * in a new random direction */
+            float mag = 0;
+            for (int a = 0; a < 3; a++) {
+                ray.org[a] += hit.t * ray.dir[a];
+                if (fabsf(ray.org[a]) > mag) mag = fabsf(ray.org[a]);
+                ray.dir[a] = rng_range(&r, -1.0f, 1.0f);
+            }
+            /* offset to the side the new direction points to */
+            const float *v[3];
+            tri_vertices(s, hit.prim, v);
+            float e1[3], e2[3], n[3];
+            for (int a = 0; a < 3; a++) {
+                e1[a] = v[1][a] - v[0][a];
+                e2[a] = v[2][a] - v[0][a];
+            }
+            n[0] = e1[1] * e2[2] - e1[2] * e2[1];
+            n[1] = e1[2] * e2[0] - e1[0] * e2[2];
+            n[2] = e1[0] * e2[1] - e1[1] * e2[0];
+            float nl = sqrtf(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]), side = 0;
+            if (!(nl > 0)) break;
+            for (int a = 0; a < 3; a++) side += n[a] * ray.dir[a];
+            for (int a = 0; a < 3; a++) ray.org[a] += (side >= 0 ? 1.0f : -1.0f) * ldexpf(mag, -18) * n[a] / nl;
+        }
+    }
+    print_message("sibenik: %zu non-grazing hits checked, worst relative t error %.3g, %zu above 1e-5\n",
+                  checked, worst, bad);
+    assert_true(checked > 40000);
+    assert_int_equal(bad, 0);
+    kdrt_tree_release(tree);
+    kdrt_scene_release(s);
+}
+
 /* The median tree (independent of the SAH builder) on a real mesh. */
 static void test_median_tree_on_bunny(void **state)
 {
@@ -974,6 +1075,7 @@ int main(void)
         cmocka_unit_test(test_watertight_generated),
         cmocka_unit_test(test_watertight_closed_meshes),
         cmocka_unit_test(test_median_tree_on_bunny),
+        cmocka_unit_test(test_t_accuracy_on_interior),
         cmocka_unit_test(test_shared_meshes_against_brute_force),
     };
     if (getenv("KDRT_TEST_MESH")) cmocka_set_test_filter("test_shared_meshes_against_brute_force");
