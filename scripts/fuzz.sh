@@ -41,7 +41,9 @@ build() {
         fi
     fi
     SAN="-fsanitize=address,undefined -fno-sanitize-recover=undefined"
-    CFLAGS="-std=gnu99 -O1 -g -fno-omit-frame-pointer -fopenmp -D_GNU_SOURCE -DKDRT_BUILDING_LIBRARY"
+    # A 4 KiB read chunk (lib/io/text.h) instead of 1 MiB: the inputs (<= 16 KiB) then cross chunk
+    # boundaries and grow the buffer, and no 1 MiB mmap+poison per input dominates the run time.
+    CFLAGS="-std=gnu99 -O1 -g -fno-omit-frame-pointer -fopenmp -D_GNU_SOURCE -DKDRT_BUILDING_LIBRARY -DKDRT__TEXT_CHUNK=4096"
     INC="-I$ROOT/include -I$ROOT/lib -I/usr/include/stb"
     objs=""
     # The sources lib/meson.build lists (and that exist), as the meson build takes them.
@@ -49,7 +51,16 @@ build() {
         [ -f "$ROOT/lib/$src" ] || continue
         o="$B/obj/$(echo "$src" | tr / _ | sed 's/\.c$/.o/')"
         if [ ! -f "$o" ] || [ "$ROOT/lib/$src" -nt "$o" ] || [ -n "$(find "$ROOT/lib" -name '*.h' -newer "$o" | head -1)" ]; then
-            $CCX $CFLAGS $INC $SAN -fsanitize=fuzzer-no-link -c "$ROOT/lib/$src" -o "$o"
+            # The tree builder and the renderer run under ASan+UBSan but without coverage
+            # feedback: they are there to check that what the readers accept is safe to build
+            # and shade, and their instrumented loops (4096-bucket radix passes per small build)
+            # took most of each OBJ/MTL execution while steering the corpus towards geometry
+            # rather than reader paths.
+            case "$src" in
+            kdtree/build.c | render/*) cov="" ;;
+            *) cov="-fsanitize=fuzzer-no-link" ;;
+            esac
+            $CCX $CFLAGS $INC $SAN $cov -c "$ROOT/lib/$src" -o "$o"
         fi
         objs="$objs $o"
     done
@@ -114,8 +125,9 @@ run() {
     dict=""
     [ -f "$ROOT/tests/fuzz/$t.dict" ] && dict="-dict=$ROOT/tests/fuzz/$t.dict"
     # stdin from /dev/null: an input naming /dev/stdin as its mtllib must not hang the run.
-    "$B/fuzz_$t" $dict -max_len=16384 -timeout=20 -rss_limit_mb=2560 \
-        -artifact_prefix="$B/artifacts/$t-" -print_final_stats=1 "$@" "$B/corpus/$t" < /dev/null
+    "$B/fuzz_$t" $dict -max_len=16384 -timeout=10 -rss_limit_mb=2048 -use_value_profile=0 \
+        -detect_leaks=1 -artifact_prefix="$B/artifacts/$t-" -print_final_stats=1 "$@" \
+        "$B/corpus/$t" < /dev/null
 }
 
 case "${1:-all}" in

@@ -13,7 +13,11 @@
 /* Lines longer than this (after joining continuations) fail with KDRT_ERR_LIMIT. A face with a
  * million corners "f 1234567/1234567/1234567 ..." is about 25 MB, well inside it. */
 #define KDRT__TEXT_MAX_LINE ((size_t)256 << 20)
+/* Read size; overridable at compile time so the fuzz build (scripts/fuzz.sh) can use a small one
+ * that makes its short inputs cross chunk boundaries and skips a 1 MiB malloc per input. */
+#ifndef KDRT__TEXT_CHUNK
 #define KDRT__TEXT_CHUNK ((size_t)1 << 20)
+#endif
 
 typedef struct kdrt__text {
     const char *path;         /* for messages; borrowed */

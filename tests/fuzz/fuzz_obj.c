@@ -1,9 +1,9 @@
 /* fuzz_obj.c - libFuzzer target for the OBJ reader (lib/io/obj.c, text.c; mtl.c through mtllib).
  *
  * Each input is written as in.obj into a private folder that also holds lib.mtl (materials a, b),
- * so mtllib/usemtl resolve as they do for users. The reader runs with a 64 KiB line limit, which
- * reaches the "line longer than" path with small inputs (the default, 256 MiB, is tested by
- * test_badinput). A scene that loads is checked for consistency and, when small (<= 32 triangles), built into a
+ * so mtllib/usemtl resolve as they do for users. The reader runs with an 8 KiB line limit, which
+ * inputs of up to 16 KiB (-max_len in scripts/fuzz.sh) can exceed, so the "line longer than" path
+ * is reached (the default, 256 MiB, is tested by test_badinput). A scene that loads is checked for consistency and, when small (<= 32 triangles), built into a
  * tree and queried, so that whatever the reader accepts is safe for the builder too. */
 #include "io/obj.h"
 
@@ -40,7 +40,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     o.warning_user = &warned;
     if (size && (data[0] & 0x80)) o.flags = KDRT_LOAD_IGNORE_NORMALS | KDRT_LOAD_IGNORE_TEXCOORDS;
     kdrt_scene *scene = NULL;
-    kdrt_status st = kdrt__obj_load_limited(obj_path, &o, (size_t)64 << 10, &scene);
+    kdrt_status st = kdrt__obj_load_limited(obj_path, &o, (size_t)8 << 10, &scene);
     static const kdrt_status allowed[] = {KDRT_ERR_PARSE, KDRT_ERR_LIMIT, KDRT_ERR_IO};
     fuzz_check_status(st, allowed, 3);
     if (st) {
