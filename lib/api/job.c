@@ -17,7 +17,11 @@
  * on work_cv for a generation they have not run. All shared state is read and written under
  * one mutex except the cancel flag (atomic) and the frame buffers, which the barriers order.
  * Only pthreads are used here and in the per-pixel functions called (no OpenMP), so
- * ThreadSanitizer sees every synchronisation. */
+ * ThreadSanitizer sees every synchronisation.
+ *
+ * A job without a callback runs no INTERP phases: nobody sees its intermediate images, and
+ * kdrt_job_copy_image() of a cancelled frame interpolates the last finished level on demand
+ * (the canvas still holds that level's pixels: later levels never re-trace them). */
 #include "kdtree/kdtree.h"
 #include "kdtree/traverse.h"
 #include "render/progressive.h"
@@ -25,6 +29,7 @@
 #include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #define CHECK_ARG(cond, ...) \
     do { if (!(cond)) return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, __VA_ARGS__); } while (0)
@@ -154,6 +159,7 @@ static void serial_step(kdrt_job *job)
     kdrt__prog_frame *f = &job->frame;
     kdrt_job_stats *st = &job->stats;
     double now = kdrt__now() - job->t_start;
+    kdrt__prog_fold(f, p);
 
     kdrt__counters sum;
     memset(&sum, 0, sizeof sum);
@@ -261,6 +267,17 @@ static void deliver_report(kdrt_job *job)
     if (r != 0) __atomic_store_n(&job->cancel, 1, __ATOMIC_RELEASE);
 }
 
+/* Busy times (kdrt_job_level.busy_max / busy_mean) are the worker's CPU time in the phase, not
+ * wall time: on a loaded machine the wall time of a phase is mostly how often the thread was
+ * preempted, which says nothing about how evenly the cost buffer split the work. Two reads per
+ * phase and thread (about 0.4 us each), so the cost does not matter. */
+static double thread_cpu(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
 static void run_frame(kdrt_job *job, worker *w)
 {
     for (;;) {
@@ -270,17 +287,17 @@ static void run_frame(kdrt_job *job, worker *w)
         bool last = job->phase + 1 == job->phase_count;
         if (w->index == 0 && job->report_pending) deliver_report(job);
         kdrt__prog_frame *f = &job->frame;
-        double t0 = kdrt__now();
+        double t0 = thread_cpu();
         for (;;) {
             uint32_t k = __atomic_fetch_add(&job->next_piece, 1, __ATOMIC_RELAXED);
             if (k >= f->piece_n) break;
             bool ok = true;
             float *scratch = f->scratch + 6 * (size_t)f->w * k;
             for (uint32_t i = f->piece_start[k]; ok && i < f->piece_start[k + 1]; i++)
-                ok = kdrt__prog_row(&job->ctx, f, p, f->rows[i], &job->cancel, scratch, &w->counters);
+                ok = kdrt__prog_row(&job->ctx, f, p, i, &job->cancel, scratch, &w->counters);
             if (!ok) break;
         }
-        w->busy += kdrt__now() - t0;
+        w->busy += thread_cpu() - t0;
         if (barrier(job)) return;
         if (last) break;
     }
@@ -566,4 +583,10 @@ const uint8_t *kdrt__job_traced(const kdrt_job *job, uint32_t *w, uint32_t *h)
 const float *kdrt__job_cost(const kdrt_job *job)
 {
     return readable(job) ? job->frame.cost : NULL;
+}
+
+kdrt_status kdrt__job_level_image(const kdrt_job *job, uint32_t spacing, float *out)
+{
+    if (!readable(job)) return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt__job_level_image: the job is running");
+    return kdrt__prog_interp_image(&job->frame, spacing, out);
 }

@@ -30,11 +30,18 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     }
     /* Per-row and per-column buffers: cheap, always reallocated to the exact size. */
     free(f->row_cost); free(f->row_traced); free(f->rows); free(f->pred);
+    free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start); free(f->scratch);
     f->row_cost = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_cost);
     f->row_traced = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_traced);
-    f->rows = kdrt__malloc_array((size_t)h + 1, sizeof *f->rows);
-    f->pred = kdrt__malloc_array((size_t)h + 1, sizeof *f->pred);
+    /* Work items: at most one per (row, tile column), or one per row or corner row. */
+    size_t items = ((size_t)h + 1) * ((w + KDRT__TILE - 1) / KDRT__TILE + 1);
+    f->rows = kdrt__malloc_array(items, sizeof *f->rows);
+    f->pred = kdrt__malloc_array(items, sizeof *f->pred);
+    f->xa = kdrt__malloc_array(items, sizeof *f->xa);
+    f->xb = kdrt__malloc_array(items, sizeof *f->xb);
+    f->item_cost = kdrt__malloc_array(items, sizeof *f->item_cost);
+    f->item_n = kdrt__malloc_array(items, sizeof *f->item_n);
     f->ix0 = kdrt__malloc_array(w, sizeof *f->ix0);
     f->ix1 = kdrt__malloc_array(w, sizeof *f->ix1);
     f->fx = kdrt__malloc_array(w, sizeof *f->fx);
@@ -42,7 +49,7 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     f->scratch = kdrt__malloc_array((size_t)pieces * w, 6 * sizeof *f->scratch);
     f->piece_capacity = pieces;
     if (!f->row_cost || !f->row_traced || !f->rows || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
-        !f->piece_start || !f->scratch)
+        !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n)
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
     if (adaptive) {
         size_t nc = ((size_t)w + 1) * ((size_t)h + 1);
@@ -69,6 +76,7 @@ void kdrt__prog_frame_free(kdrt__prog_frame *f)
     free(f->canvas); free(f->image); free(f->cost); free(f->traced);
     free(f->row_cost); free(f->row_traced); free(f->corners); free(f->aa);
     free(f->rows); free(f->pred); free(f->piece_start);
+    free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->scratch);
     memset(f, 0, sizeof *f);
 }
@@ -92,18 +100,26 @@ uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase 
     return n;
 }
 
-/* New pixels of row y at level s, and whether the row already holds traced pixels (it is a row
- * of the previous, twice as coarse level). */
-static uint32_t new_in_row(uint32_t w, uint32_t h, uint32_t s, bool first, uint32_t y, bool *old_row)
+/* Values v in [0, n) with v = r (mod m), r < m. */
+static uint32_t residues_below(uint32_t n, uint32_t r, uint32_t m)
+{
+    return n > r ? (n - r - 1) / m + 1 : 0;
+}
+
+/* New pixels of row y at level s among the columns [xa, xb), and whether the row already holds
+ * traced pixels (it is a row of the previous, twice as coarse level): then they are the odd
+ * multiples of s except w - 1, which every level already has; otherwise the multiples of s and
+ * w - 1. */
+static uint32_t new_in_segment(uint32_t w, uint32_t h, uint32_t s, bool first, uint32_t y,
+                               uint32_t xa, uint32_t xb, bool *old_row)
 {
     *old_row = !first && on_grid(y, h, 2 * s);
     if (*old_row) {
-        /* odd multiples of s below w, except w - 1, which every level already has */
-        uint32_t n = w > s ? (w - 1 - s) / (2 * s) + 1 : 0;
-        if (n && (w - 1) % (2 * s) == s) n--;
-        return n;
+        uint32_t end = xb < w - 1 ? xb : w - 1;
+        return end > xa ? residues_below(end, s, 2 * s) - residues_below(xa, s, 2 * s) : 0;
     }
-    return (w - 1) / s + 1 + ((w - 1) % s != 0);
+    uint32_t n = residues_below(xb, 0, s) - residues_below(xa, 0, s);
+    return n + ((w - 1) % s != 0 && xa <= w - 1 && w - 1 < xb);
 }
 
 /* Mean traced cost per pixel of row y (0 when none traced). */
@@ -155,30 +171,45 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
     switch (p->kind) {
     case KDRT__PHASE_TRACE: {
         uint32_t s = p->spacing;
-        /* Rows of the previous level bracket each row: its predicted cost per pixel is the
+        /* Items in tile order: bands of KDRT__TILE image rows, in each band the tile columns
+         * left to right, in each tile column the band's grid rows. Rays of one piece thus stay
+         * in a compact image region, as in kdrt_render()'s tiles, instead of sweeping whole rows
+         * (on bunny and dragon-1600k whole-row order made the final level's kd-tree walks
+         * measurably slower than the one-shot render's; see bench_progressive).
+         * Rows of the previous level bracket each row: its predicted cost per pixel is the
          * cost buffer interpolated linearly between the two bracketing traced rows (bilinear
          * interpolation of the cost buffer, summed along the row, is this linear interpolation
          * of the row means up to the row's end points). */
-        for (uint32_t y = 0; y < h; y++) {
-            if (!on_grid(y, h, s)) continue;
-            bool old_row;
-            uint32_t n = new_in_row(w, h, s, p->first, y, &old_row);
-            if (n == 0) continue;
-            double per_pixel = 1.0;
-            if (!p->first) {
-                uint32_t s2 = 2 * s;
-                uint32_t y0 = y / s2 * s2;
-                uint32_t y1 = y0 + s2 < h - 1 ? y0 + s2 : h - 1;
-                if (old_row || y1 == y0) {
-                    per_pixel = row_mean(f, old_row ? y : y0);
-                } else {
-                    double t = (double)(y - y0) / (double)(y1 - y0);
-                    per_pixel = (1.0 - t) * row_mean(f, y0) + t * row_mean(f, y1);
+        for (uint32_t band = 0; band < h; band += KDRT__TILE) {
+            uint32_t band_end = band + KDRT__TILE < h ? band + KDRT__TILE : h;
+            for (uint32_t xa = 0; xa < w; xa += KDRT__TILE) {
+                uint32_t xb = xa + KDRT__TILE < w ? xa + KDRT__TILE : w;
+                for (uint32_t y = band; y < band_end; y++) {
+                    if (!on_grid(y, h, s)) continue;
+                    bool old_row;
+                    uint32_t n = new_in_segment(w, h, s, p->first, y, xa, xb, &old_row);
+                    if (n == 0) continue;
+                    double per_pixel = 1.0;
+                    if (!p->first) {
+                        uint32_t s2 = 2 * s;
+                        uint32_t y0 = y / s2 * s2;
+                        uint32_t y1 = y0 + s2 < h - 1 ? y0 + s2 : h - 1;
+                        if (old_row || y1 == y0) {
+                            per_pixel = row_mean(f, old_row ? y : y0);
+                        } else {
+                            double t = (double)(y - y0) / (double)(y1 - y0);
+                            per_pixel = (1.0 - t) * row_mean(f, y0) + t * row_mean(f, y1);
+                        }
+                    }
+                    uint32_t i = f->row_n++;
+                    f->rows[i] = y;
+                    f->xa[i] = xa;
+                    f->xb[i] = xb;
+                    f->item_cost[i] = 0.0;
+                    f->item_n[i] = 0;
+                    f->pred[i] = per_pixel * n;
                 }
             }
-            f->rows[f->row_n] = y;
-            f->pred[f->row_n] = per_pixel * n;
-            f->row_n++;
         }
         break;
     }
@@ -220,22 +251,24 @@ static bool cancelled(const int32_t *cancel)
  * cancelled level stops within 8 pixels. */
 #define GROUP 8u
 
-static bool trace_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
-                      uint32_t y, const int32_t *cancel, kdrt__counters *counters)
+static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
+                       uint32_t item, const int32_t *cancel, kdrt__counters *counters)
 {
-    uint32_t w = f->w, s = p->spacing;
+    uint32_t w = f->w, s = p->spacing, y = f->rows[item], xa = f->xa[item], xb = f->xb[item];
     bool old_row = !p->first && on_grid(y, f->h, 2 * s);
-    uint32_t step = old_row ? 2 * s : s;
-    bool last_col = !old_row && (w - 1) % s != 0;
+    uint32_t step = old_row ? 2 * s : s, r = old_row ? s : 0;
+    uint32_t x0 = xa + (r + step - xa % step) % step;   /* the first x >= xa, x = r mod step */
+    /* the extra last column, when it is in this segment */
+    bool last_col = !old_row && (w - 1) % s != 0 && xa <= w - 1 && w - 1 < xb;
     bool centre_ray = ctx->opt.aa_mode == KDRT_AA_ADAPTIVE;
     float *cost_row = f->cost + (size_t)y * w;
     uint8_t *traced_row = f->traced + (size_t)y * w;
     float *canvas_row = f->canvas + 3 * (size_t)y * w;
     double row = 0.0, t = kdrt__now();
     uint32_t n = 0, group[GROUP], g = 0;
-    for (uint32_t x = old_row ? s : 0;; x += step) {
+    for (uint32_t x = x0;; x += step) {
         bool end = false;
-        if (x >= w) {
+        if (x >= xb) {
             if (!last_col) end = true;
             else {
                 x = w - 1;        /* the extra last column of a new row */
@@ -255,11 +288,7 @@ static bool trace_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kd
             g = 0;
         }
         if (end) break;
-        if (g == 0 && cancelled(cancel)) {
-            f->row_cost[y] += row;
-            f->row_traced[y] += n;
-            return false;
-        }
+        if (g == 0 && cancelled(cancel)) return false;
         /* The adaptive mode's levels preview with one centre ray (its own pass comes last);
          * the other modes shade each pixel exactly as kdrt_render() does. */
         if (centre_ray) {
@@ -271,9 +300,19 @@ static bool trace_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kd
         traced_row[x]++;
         group[g++] = x;
     }
-    f->row_cost[y] += row;
-    f->row_traced[y] += n;
+    /* Several items (threads) share a row: the row sums are made in kdrt__prog_fold. */
+    f->item_cost[item] = row;
+    f->item_n[item] = n;
     return true;
+}
+
+void kdrt__prog_fold(kdrt__prog_frame *f, const kdrt__phase *p)
+{
+    if (p->kind != KDRT__PHASE_TRACE) return;
+    for (uint32_t i = 0; i < f->row_n; i++) {
+        f->row_cost[f->rows[i]] += f->item_cost[i];
+        f->row_traced[f->rows[i]] += f->item_n[i];
+    }
 }
 
 /* The original design's weights (thesis eq. 2.4.7-2.4.9): wx = 1 - fx, wy = 1 - fy, each
@@ -398,11 +437,11 @@ kdrt_status kdrt__prog_interp_image(const kdrt__prog_frame *f, uint32_t s, float
 }
 
 bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
-                    uint32_t y, const int32_t *cancel, float *scratch, kdrt__counters *counters)
+                    uint32_t item, const int32_t *cancel, float *scratch, kdrt__counters *counters)
 {
-    uint32_t w = f->w;
+    uint32_t w = f->w, y = f->rows[item];
     switch (p->kind) {
-    case KDRT__PHASE_TRACE: return trace_row(ctx, f, p, y, cancel, counters);
+    case KDRT__PHASE_TRACE: return trace_item(ctx, f, p, item, cancel, counters);
     case KDRT__PHASE_INTERP:
         if (cancelled(cancel)) return false;
         interp_band(f->canvas, w, f->h, p->spacing, y, f->interpolation == KDRT_INTERP_THESIS,

@@ -28,6 +28,7 @@ typedef struct kdrt__phase {
 } kdrt__phase;
 
 #define KDRT__MAX_PHASES 40
+#define KDRT__TILE 16u        /* TRACE work items: the pixels of one row within a 16-wide tile column */
 
 typedef struct kdrt__prog_frame {
     uint32_t w, h;
@@ -42,11 +43,16 @@ typedef struct kdrt__prog_frame {
     float *aa;                /* w*h*3, adaptive AA only */
     size_t aa_capacity;
 
-    /* Plan of the current phase: rows[0..row_n) in increasing order, split into pieces
-     * rows[piece_start[k] .. piece_start[k+1]) of about equal predicted time. */
-    uint32_t *rows;           /* h + 1 */
+    /* Plan of the current phase: work items 0..row_n), split into pieces
+     * [piece_start[k], piece_start[k+1]) of about equal predicted time. Item i is row rows[i]
+     * (TRACE: its columns [xa[i], xb[i]), in tile order; INTERP: the band of rows from rows[i];
+     * CORNERS, ADAPTIVE: the whole row). */
+    uint32_t *rows;
+    uint32_t *xa, *xb;
     uint32_t row_n;
-    double *pred;             /* h + 1 predicted seconds per row (scratch) */
+    double *pred;             /* predicted seconds per item (scratch) */
+    double *item_cost;        /* TRACE: seconds item i took, and its traced pixels; */
+    uint32_t *item_n;         /*   summed into row_cost / row_traced by kdrt__prog_fold */
     uint32_t *piece_start;    /* pieces + 1 */
     uint32_t piece_n, piece_capacity;
     double predicted_total;   /* sum of pred over the phase, seconds (0 when unknown) */
@@ -78,12 +84,16 @@ uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase 
  * first level); INTERP pieces equal row counts. */
 void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces);
 
-/* Do phase p for work item y: an image row (TRACE, ADAPTIVE), a corner row (CORNERS) or the
- * band of rows starting at y (INTERP, using scratch: 6 w floats of the caller's own). Returns
+/* Do phase p for work item `item` of the plan: a segment of an image row (TRACE), an image row
+ * (ADAPTIVE), a corner row (CORNERS) or a band of rows (INTERP, using scratch: 6 w floats of
+ * the caller's own). Returns
  * false when *cancel became nonzero during it (it is then partly done; the frame is being
  * abandoned). Tracing reads the cancel flag every few pixels. */
 bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
-                    uint32_t y, const int32_t *cancel, float *scratch, kdrt__counters *counters);
+                    uint32_t item, const int32_t *cancel, float *scratch, kdrt__counters *counters);
+
+/* After phase p finished (serial): add its TRACE items' costs and counts to the row sums. */
+void kdrt__prog_fold(kdrt__prog_frame *f, const kdrt__phase *p);
 
 /* The interpolated image of level s (w*h*3 floats into out), computed serially from the canvas:
  * valid once level s was traced, whatever finer levels did since (they never re-trace the
@@ -97,6 +107,8 @@ const float *kdrt__prog_view(const kdrt__prog_frame *f, const kdrt__phase *p);
 /* Test hook (internal API): f->traced of a job's last frame, w*h counts, valid while the job is
  * idle. Declared here, defined in api/job.c. */
 const uint8_t *kdrt__job_traced(const kdrt_job *job, uint32_t *w, uint32_t *h);
+/* Test hook: kdrt__prog_interp_image of the last frame at spacing s (the job must be idle). */
+kdrt_status kdrt__job_level_image(const kdrt_job *job, uint32_t spacing, float *out);
 /* Test hook: the cost buffer of the last frame (seconds per pixel), valid while idle. */
 const float *kdrt__job_cost(const kdrt_job *job);
 

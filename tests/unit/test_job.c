@@ -620,6 +620,67 @@ static void test_bunny_interpolation(void **state)
     kdrt_tree_release(t);
 }
 
+/* A job without a callback skips the interpolation phases; the image of a level made on demand
+ * (what kdrt_job_copy_image returns for a cancelled frame) equals what the interpolation phase
+ * of a job with a callback reported, bit for bit, for both interpolations and 1 and 2 threads.
+ * And a cancelled callback-free frame either has no image yet or a finite one. */
+static void test_interpolation_on_demand(void **state)
+{
+    (void)state;
+    kdrt_tree *t = small_scene();
+    const uint32_t w = 75, h = 41;
+    kdrt_camera *c = small_camera(w, h);
+    float *img = malloc((size_t)w * h * 3 * sizeof(float));
+    assert_non_null(img);
+    for (int m = 0; m < 2; m++)
+        for (int threads = 1; threads <= 2; threads++) {
+            kdrt_job_options o;
+            kdrt_job_options_init(&o);
+            o.render.threads = threads;
+            o.interpolation = m;
+            record r;
+            memset(&r, 0, sizeof r);
+            r.w = w;
+            r.h = h;
+            r.cancel_at = -1;
+            kdrt_job *job = NULL;
+            assert_int_equal(kdrt_job_start(t, c, &o, record_cb, &r, &job), KDRT_OK);
+            assert_int_equal(kdrt_job_wait(job), KDRT_OK);
+            assert_int_equal(r.count, 6);
+            for (uint32_t i = 0; i + 1 < r.count; i++) {
+                assert_int_equal(kdrt__job_level_image(job, r.spacing[i], img), KDRT_OK);
+                assert_memory_equal(img, r.images[i], (size_t)w * h * 3 * sizeof(float));
+            }
+            record_free(&r);
+            kdrt_job_destroy(job);
+        }
+    kdrt_job_options o;
+    kdrt_job_options_init(&o);
+    o.render.threads = 2;
+    kdrt_job *job = NULL;
+    assert_int_equal(kdrt_job_start(t, c, &o, NULL, NULL, &job), KDRT_OK);
+    for (int cycle = 0; cycle < 20; cycle++) {
+        kdrt_job_cancel(job);
+        kdrt_status s = kdrt_job_wait(job);
+        assert_true(s == KDRT_OK || s == KDRT_ERR_CANCELLED);
+        s = kdrt_job_copy_image(job, img, NULL, NULL);
+        assert_true(s == KDRT_OK || s == KDRT_ERR_INVALID_STATE);
+        if (s == KDRT_OK)
+            for (size_t i = 0; i < (size_t)w * h * 3; i++) assert_true(isfinite(img[i]));
+        assert_int_equal(kdrt_job_restart(job, NULL, NULL), KDRT_OK);
+    }
+    assert_int_equal(kdrt_job_wait(job), KDRT_OK);
+    float *ref = reference(t, c, &o.render);
+    assert_int_equal(kdrt_job_copy_image(job, img, NULL, NULL), KDRT_OK);
+    assert_memory_equal(img, ref, (size_t)w * h * 3 * sizeof(float));
+    assert_all_traced_once(job, w, h);
+    free(ref);
+    kdrt_job_destroy(job);
+    free(img);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -632,6 +693,7 @@ int main(void)
         cmocka_unit_test(test_destroy_running),
         cmocka_unit_test(test_restart_scene_change),
         cmocka_unit_test(test_bunny_interpolation),
+        cmocka_unit_test(test_interpolation_on_demand),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
