@@ -28,7 +28,15 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
         if (!f->capacity)
             return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
     }
-    /* Per-row and per-column buffers: cheap, always reallocated to the exact size. */
+    /* Per-row, per-column and per-item buffers: kept while the frame's shape is unchanged, so a
+     * restart (a camera move) allocates nothing; the item arrays are over the mmap threshold
+     * at 512 x 512, and fresh mappings would be paid for in page faults on the restart's
+     * critical path. */
+    if (f->row_cost && f->w == w && f->h == h && f->piece_capacity == pieces) {
+        memset(f->row_cost, 0, ((size_t)h + 1) * sizeof *f->row_cost);
+        memset(f->row_traced, 0, ((size_t)h + 1) * sizeof *f->row_traced);
+        goto sized;
+    }
     free(f->row_cost); free(f->row_traced); free(f->rows); free(f->pred);
     free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start); free(f->scratch);
@@ -49,8 +57,11 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     f->scratch = kdrt__malloc_array((size_t)pieces * w, 6 * sizeof *f->scratch);
     f->piece_capacity = pieces;
     if (!f->row_cost || !f->row_traced || !f->rows || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
-        !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n)
+        !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n) {
+        f->piece_capacity = 0;   /* never reuse a partly allocated set */
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
+    }
+sized:
     if (adaptive) {
         size_t nc = ((size_t)w + 1) * ((size_t)h + 1);
         if (nc > f->aa_capacity || !f->corners) {

@@ -10,9 +10,18 @@
  * Targets (issue 6): first image <= 5 ms at 512x512, full quality <= 1.10 x one-shot, latency
  * <= 10 ms on the showcase scene.
  *
- * usage: bench_progressive [--size WxH] [--threads 1,2] [--runs N] [--changes N] [--json]
- *                          [SCENE ...]   (default: bunny, showcase, dragon-1600k from
- *                                         $KDRT_SCENES or ../shared/scenes)
+ * On a shared, loaded machine wall-clock times mostly measure preemption, so the full frame is
+ * also compared in CPU time: getrusage(RUSAGE_SELF) around kdrt_render() and around a job's
+ * start .. wait (without a callback, and with a callback that only receives the images, which
+ * makes the job interpolate every level), and per level the workers' thread CPU time
+ * (kdrt_job_level.busy_*). Minimum over the runs ("best") and median are printed; the load
+ * average at the start of each scene is recorded.
+ *
+ * usage: bench_progressive [--size WxH] [--threads 1,2] [--runs N] [--changes N] [--quick]
+ *                          [--json] [SCENE ...]   (default: bunny, showcase, dragon-1600k from
+ *                                                  $KDRT_SCENES or ../shared/scenes; --quick:
+ *                                                  256x256, bunny and showcase, 2 runs, 15
+ *                                                  changes, as bench/run.py --quick uses it)
  * Run from the build directory, e.g. ./tests/bench/bench_progressive --json > progressive.json */
 #include "kdrt.h"
 
@@ -22,6 +31,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -30,6 +40,33 @@ static double now(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* CPU seconds of the whole process (all threads, user + system). */
+static double cpu_now(void)
+{
+    struct rusage u;
+    getrusage(RUSAGE_SELF, &u);
+    return (double)u.ru_utime.tv_sec + (double)u.ru_stime.tv_sec +
+           1e-6 * (double)(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+
+static double load_average(void)
+{
+    double l = -1.0;
+    FILE *f = fopen("/proc/loadavg", "r");
+    if (f) {
+        if (fscanf(f, "%lf", &l) != 1) l = -1.0;
+        fclose(f);
+    }
+    return l;
+}
+
+static int noop_cb(void *user, const kdrt_job_progress *p)
+{
+    (void)user;
+    (void)p;
+    return 0;
 }
 
 static int cmp_double(const void *a, const void *b)
@@ -70,6 +107,7 @@ static void error_of(const float *a, const float *ref, size_t n, double *mae, do
 typedef struct capture {
     uint32_t count;
     uint32_t spacing[KDRT_JOB_MAX_LEVELS];
+    uint64_t rays[KDRT_JOB_MAX_LEVELS];      /* cumulative at each report */
     float *images[KDRT_JOB_MAX_LEVELS];
 } capture;
 
@@ -80,6 +118,7 @@ static int capture_cb(void *user, const kdrt_job_progress *p)
     size_t n = (size_t)p->width * p->height * 3;
     c->images[c->count] = malloc(n * sizeof(float));
     if (c->images[c->count]) memcpy(c->images[c->count], p->rgb, n * sizeof(float));
+    c->rays[c->count] = p->rays;
     c->spacing[c->count++] = p->spacing;
     return 0;
 }
@@ -89,6 +128,7 @@ typedef struct latency {
     pthread_mutex_t mu;
     uint32_t frame;          /* frame whose first report is awaited */
     double t_first;          /* time of that report, 0 until it came */
+    double in_frame;         /* its progress->seconds: since the new frame was launched */
 } latency;
 
 static int latency_cb(void *user, const kdrt_job_progress *p)
@@ -96,7 +136,10 @@ static int latency_cb(void *user, const kdrt_job_progress *p)
     latency *l = user;
     double t = now();
     pthread_mutex_lock(&l->mu);
-    if (p->frame == l->frame && l->t_first == 0.0) l->t_first = t;
+    if (p->frame == l->frame && l->t_first == 0.0) {
+        l->t_first = t;
+        l->in_frame = p->seconds;
+    }
     pthread_mutex_unlock(&l->mu);
     return 0;
 }
@@ -107,13 +150,20 @@ typedef struct result {
     int threads;
     double oneshot;                       /* median seconds */
     double oneshot_best, full_best;       /* minimum seconds: the least disturbed runs */
+    double cpu_oneshot, cpu_job, cpu_job_cb;             /* process CPU seconds, median */
+    double cpu_oneshot_best, cpu_job_best, cpu_job_cb_best;   /* and minimum */
+    double load;                          /* 1-minute load average at the start */
     uint32_t levels;
     uint32_t spacing[KDRT_JOB_MAX_LEVELS];
     uint64_t pixels[KDRT_JOB_MAX_LEVELS];
     double level_time[KDRT_JOB_MAX_LEVELS];   /* median seconds to the level's image */
+    double level_cpu[KDRT_JOB_MAX_LEVELS];    /* min over runs of the workers' CPU seconds */
+    uint64_t rays[KDRT_JOB_MAX_LEVELS];       /* rays traced in the level */
     double balance[KDRT_JOB_MAX_LEVELS];      /* median busy max / mean */
     double mae[2][KDRT_JOB_MAX_LEVELS], psnr[2][KDRT_JOB_MAX_LEVELS];
     double lat_median, lat_p99, lat_max;
+    double lat_restart_median, lat_restart_p99;   /* of the kdrt_job_restart() call alone */
+    double lat_frame_median, lat_frame_p99;       /* launch -> first report (progress->seconds) */
     int lat_samples;
 } result;
 
@@ -162,16 +212,27 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
 
     /* One-shot OpenMP renders and progressive jobs (no callback: level times and balance from
      * the stats), interleaved so that a change of machine load affects both alike. */
-    double t[64];
+    double t[64], c1[64], c2[64], c3[64];
     if (runs > 64) runs = 64;
+    r->load = load_average();
     double lt[KDRT_JOB_MAX_LEVELS][64], bal[KDRT_JOB_MAX_LEVELS][64];
+    /* Steady state, as in an interactive viewer: one job per variant, a first frame to warm it
+     * (threads started, buffers allocated and touched), then each run a kdrt_job_restart(). */
+    kdrt_job *job = NULL, *job_cb = NULL;
+    if (kdrt_job_start(tree, cam, &o, NULL, NULL, &job) != KDRT_OK || kdrt_job_wait(job) != KDRT_OK)
+        return 1;
+    if (kdrt_job_start(tree, cam, &o, noop_cb, NULL, &job_cb) != KDRT_OK || kdrt_job_wait(job_cb) != KDRT_OK)
+        return 1;
     for (int i = 0; i < runs; i++) {
         kdrt_render_stats rst;
+        double c0 = cpu_now();
         if (kdrt_render(tree, cam, &o.render, ref, &rst) != KDRT_OK) return 1;
+        c1[i] = cpu_now() - c0;
         t[i] = rst.seconds;
-        kdrt_job *job = NULL;
-        if (kdrt_job_start(tree, cam, &o, NULL, NULL, &job) != KDRT_OK) return 1;
+        c0 = cpu_now();
+        if (kdrt_job_restart(job, cam, NULL) != KDRT_OK) return 1;
         if (kdrt_job_wait(job) != KDRT_OK) return 1;
+        c2[i] = cpu_now() - c0;
         kdrt_job_stats st;
         kdrt_job_get_stats(job, &st);
         r->levels = st.level_count;
@@ -180,11 +241,25 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
             r->pixels[l] = st.levels[l].pixels;
             lt[l][i] = st.levels[l].seconds;
             bal[l][i] = st.levels[l].busy_mean > 0 ? st.levels[l].busy_max / st.levels[l].busy_mean : 1.0;
+            double cpu = st.levels[l].busy_mean * st.threads;
+            if (i == 0 || cpu < r->level_cpu[l]) r->level_cpu[l] = cpu;
         }
-        kdrt_job_destroy(job);
+        /* with a callback: every level is interpolated */
+        c0 = cpu_now();
+        if (kdrt_job_restart(job_cb, cam, NULL) != KDRT_OK) return 1;
+        if (kdrt_job_wait(job_cb) != KDRT_OK) return 1;
+        c3[i] = cpu_now() - c0;
     }
+    kdrt_job_destroy(job);
+    kdrt_job_destroy(job_cb);
     r->oneshot = quantile(t, runs, 0.5);
     r->oneshot_best = quantile(t, runs, 0.0);
+    r->cpu_oneshot = quantile(c1, runs, 0.5);
+    r->cpu_oneshot_best = quantile(c1, runs, 0.0);
+    r->cpu_job = quantile(c2, runs, 0.5);
+    r->cpu_job_best = quantile(c2, runs, 0.0);
+    r->cpu_job_cb = quantile(c3, runs, 0.5);
+    r->cpu_job_cb_best = quantile(c3, runs, 0.0);
     for (uint32_t l = 0; l < r->levels; l++) {
         r->level_time[l] = quantile(lt[l], runs, 0.5);
         r->balance[l] = quantile(bal[l], runs, 0.5);
@@ -196,11 +271,12 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
         capture c;
         memset(&c, 0, sizeof c);
         o.interpolation = m;
-        kdrt_job *job = NULL;
+        job = NULL;
         if (kdrt_job_start(tree, cam, &o, capture_cb, &c, &job) != KDRT_OK) return 1;
         kdrt_job_wait(job);
         kdrt_job_destroy(job);
         for (uint32_t l = 0; l < c.count; l++) {
+            if (m == 0) r->rays[l] = c.rays[l] - (l ? c.rays[l - 1] : 0);
             if (c.images[l]) error_of(c.images[l], ref, n, &r->mae[m][l], &r->psnr[m][l]);
             free(c.images[l]);
         }
@@ -213,9 +289,10 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
         pthread_mutex_init(&lat.mu, NULL);
         lat.frame = 1;
         lat.t_first = 0.0;
-        kdrt_job *job = NULL;
+        job = NULL;
         if (kdrt_job_start(tree, cam, &o, latency_cb, &lat, &job) != KDRT_OK) return 1;
-        double *samples = malloc((size_t)changes * sizeof *samples);
+        double *samples = malloc(3 * (size_t)changes * sizeof *samples);
+        double *restart = samples + changes, *in_frame = samples + 2 * changes;
         kdrt_camera *moving = fit_camera(tree, w, h);
         uint64_t rng = 88172645463325252ull;
         double frame_time = r->level_time[r->levels - 1];
@@ -232,11 +309,14 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
             pthread_mutex_unlock(&lat.mu);
             double t0 = now();
             if (kdrt_job_restart(job, moving, NULL) != KDRT_OK) break;
+            double t_back = now();
             for (;;) {
                 pthread_mutex_lock(&lat.mu);
-                double t1 = lat.t_first;
+                double t1 = lat.t_first, f1 = lat.in_frame;
                 pthread_mutex_unlock(&lat.mu);
                 if (t1 > 0.0) {
+                    restart[got] = t_back - t0;
+                    in_frame[got] = f1;
                     samples[got++] = t1 - t0;
                     break;
                 }
@@ -251,6 +331,10 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
             r->lat_max = quantile(samples, got, 1.0);
             r->lat_p99 = quantile(samples, got, 0.99);
             r->lat_median = quantile(samples, got, 0.5);
+            r->lat_restart_median = quantile(restart, got, 0.5);
+            r->lat_restart_p99 = quantile(restart, got, 0.99);
+            r->lat_frame_median = quantile(in_frame, got, 0.5);
+            r->lat_frame_p99 = quantile(in_frame, got, 0.99);
         }
         free(samples);
         pthread_mutex_destroy(&lat.mu);
@@ -261,20 +345,30 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
 
 static void print_table(const char *name, uint32_t w, uint32_t h, const result *r)
 {
-    printf("\n%s, %ux%u, %d thread%s: one-shot kdrt_render %.1f ms\n", name, w, h, r->threads,
-           r->threads == 1 ? "" : "s", r->oneshot * 1e3);
-    printf("  level spacing   pixels    time ms  x one-shot  balance   MAE bilin  PSNR bilin   MAE thesis  PSNR thesis\n");
+    printf("\n%s, %ux%u, %d thread%s (load average %.2f): one-shot kdrt_render %.1f ms wall, %.1f ms CPU\n",
+           name, w, h, r->threads, r->threads == 1 ? "" : "s", r->load, r->oneshot * 1e3, r->cpu_oneshot * 1e3);
+    printf("  level spacing   pixels     rays    time ms  x one-shot  CPU ms  CPU ns/px  balance   MAE bilin  PSNR bilin   MAE thesis  PSNR thesis\n");
     for (uint32_t l = 0; l < r->levels; l++)
-        printf("  %5u %7u %8llu %10.2f %11.3f %8.3f %11.5f %11.2f %12.5f %12.2f\n", l, r->spacing[l],
-               (unsigned long long)r->pixels[l], r->level_time[l] * 1e3, r->level_time[l] / r->oneshot,
-               r->balance[l], r->mae[0][l], r->psnr[0][l], r->mae[1][l], r->psnr[1][l]);
+        printf("  %5u %7u %8llu %8llu %10.2f %11.3f %7.2f %10.0f %8.3f %11.5f %11.2f %12.5f %12.2f\n", l,
+               r->spacing[l], (unsigned long long)r->pixels[l], (unsigned long long)r->rays[l],
+               r->level_time[l] * 1e3, r->level_time[l] / r->oneshot, r->level_cpu[l] * 1e3,
+               r->pixels[l] ? r->level_cpu[l] * 1e9 / (double)r->pixels[l] : 0.0, r->balance[l],
+               r->mae[0][l], r->psnr[0][l], r->mae[1][l], r->psnr[1][l]);
+    printf("  CPU time, process (getrusage), best / median of runs: one-shot %.1f / %.1f ms, job %.1f / %.1f ms "
+           "= %.3f / %.3f x, job with a callback (all levels interpolated) %.1f / %.1f ms = %.3f / %.3f x\n",
+           r->cpu_oneshot_best * 1e3, r->cpu_oneshot * 1e3, r->cpu_job_best * 1e3, r->cpu_job * 1e3,
+           r->cpu_job_best / r->cpu_oneshot_best, r->cpu_job / r->cpu_oneshot, r->cpu_job_cb_best * 1e3,
+           r->cpu_job_cb * 1e3, r->cpu_job_cb_best / r->cpu_oneshot_best, r->cpu_job_cb / r->cpu_oneshot);
     printf("  first image %.2f ms (target 5), full quality %.3f x one-shot (target 1.10); best runs: "
            "%.1f ms vs %.1f ms = %.3f x\n",
            r->level_time[0] * 1e3, r->level_time[r->levels - 1] / r->oneshot, r->full_best * 1e3,
            r->oneshot_best * 1e3, r->full_best / r->oneshot_best);
     if (r->lat_samples)
-        printf("  camera change -> new coarse image: median %.2f ms, p99 %.2f ms, max %.2f ms (%d changes)\n",
-               r->lat_median * 1e3, r->lat_p99 * 1e3, r->lat_max * 1e3, r->lat_samples);
+        printf("  camera change -> new coarse image: median %.2f ms, p99 %.2f ms, max %.2f ms (%d changes); "
+               "of which the restart call median %.2f p99 %.2f ms, launch -> report median %.2f p99 %.2f ms\n",
+               r->lat_median * 1e3, r->lat_p99 * 1e3, r->lat_max * 1e3, r->lat_samples,
+               r->lat_restart_median * 1e3, r->lat_restart_p99 * 1e3, r->lat_frame_median * 1e3,
+               r->lat_frame_p99 * 1e3);
 }
 
 static void json_num(double x)
@@ -287,16 +381,28 @@ static void print_json(const char *name, uint32_t w, uint32_t h, double load_s, 
 {
     printf("%s  {\"scene\": \"%s\", \"width\": %u, \"height\": %u, \"load_seconds\": %.3f, \"threads\": %d, "
            "\"oneshot_seconds\": %.6f, \"first_image_seconds\": %.6f, \"full_quality_seconds\": %.6f, "
-           "\"full_over_oneshot\": %.4f, \"oneshot_best_seconds\": %.6f, \"full_quality_best_seconds\": %.6f, \"latency\": {\"samples\": %d, \"median_seconds\": %.6f, "
-           "\"p99_seconds\": %.6f, \"max_seconds\": %.6f}, \"levels\": [",
+           "\"full_over_oneshot\": %.4f, \"oneshot_best_seconds\": %.6f, \"full_quality_best_seconds\": %.6f, "
+           "\"load_average\": %.2f, \"oneshot_cpu_seconds\": %.6f, \"oneshot_cpu_best_seconds\": %.6f, "
+           "\"full_quality_cpu_seconds\": %.6f, \"full_quality_cpu_best_seconds\": %.6f, "
+           "\"full_quality_callback_cpu_seconds\": %.6f, \"full_quality_callback_cpu_best_seconds\": %.6f, "
+           "\"full_over_oneshot_cpu\": %.4f, \"full_over_oneshot_cpu_best\": %.4f, "
+           "\"full_callback_over_oneshot_cpu_best\": %.4f, "
+           "\"latency\": {\"samples\": %d, \"median_seconds\": %.6f, "
+           "\"p99_seconds\": %.6f, \"max_seconds\": %.6f, \"restart_call_median_seconds\": %.6f, "
+           "\"restart_call_p99_seconds\": %.6f, \"launch_to_report_median_seconds\": %.6f, "
+           "\"launch_to_report_p99_seconds\": %.6f}, \"levels\": [",
            first ? "" : ",\n", name, w, h, load_s, r->threads, r->oneshot, r->level_time[0],
            r->level_time[r->levels - 1], r->level_time[r->levels - 1] / r->oneshot, r->oneshot_best, r->full_best,
-           r->lat_samples,
-           r->lat_median, r->lat_p99, r->lat_max);
+           r->load, r->cpu_oneshot, r->cpu_oneshot_best, r->cpu_job, r->cpu_job_best, r->cpu_job_cb,
+           r->cpu_job_cb_best, r->cpu_job / r->cpu_oneshot, r->cpu_job_best / r->cpu_oneshot_best,
+           r->cpu_job_cb_best / r->cpu_oneshot_best, r->lat_samples,
+           r->lat_median, r->lat_p99, r->lat_max, r->lat_restart_median, r->lat_restart_p99,
+           r->lat_frame_median, r->lat_frame_p99);
     for (uint32_t l = 0; l < r->levels; l++) {
-        printf("%s{\"level\": %u, \"spacing\": %u, \"pixels\": %llu, \"seconds\": %.6f, \"balance\": %.4f, "
-               "\"mae_bilinear\": ", l ? ", " : "", l, r->spacing[l], (unsigned long long)r->pixels[l],
-               r->level_time[l], r->balance[l]);
+        printf("%s{\"level\": %u, \"spacing\": %u, \"pixels\": %llu, \"rays\": %llu, \"seconds\": %.6f, "
+               "\"cpu_seconds\": %.6f, \"balance\": %.4f, \"mae_bilinear\": ", l ? ", " : "", l, r->spacing[l],
+               (unsigned long long)r->pixels[l], (unsigned long long)r->rays[l], r->level_time[l],
+               r->level_cpu[l], r->balance[l]);
         json_num(r->mae[0][l]);
         printf(", \"psnr_bilinear\": ");
         json_num(r->psnr[0][l]);
@@ -313,11 +419,17 @@ int main(int argc, char **argv)
 {
     uint32_t w = 512, h = 512;
     int thread_list[8] = {1, 2}, nthreads = 2, runs = 3, changes = 50;
-    bool json = false;
+    bool json = false, quick = false;
     const char *scenes[32];
     int nscenes = 0;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--json")) json = true;
+        else if (!strcmp(argv[i], "--quick")) {
+            quick = true;
+            w = h = 256;
+            runs = 2;
+            changes = 15;
+        }
         else if (!strcmp(argv[i], "--size") && i + 1 < argc) {
             if (sscanf(argv[++i], "%ux%u", &w, &h) != 2) return 1;
         } else if (!strcmp(argv[i], "--runs") && i + 1 < argc) runs = atoi(argv[++i]);
@@ -328,7 +440,7 @@ int main(int argc, char **argv)
                 thread_list[nthreads++] = atoi(tok);
         } else if (argv[i][0] == '-') {
             fprintf(stderr, "usage: bench_progressive [--size WxH] [--threads 1,2] [--runs N] "
-                            "[--changes N] [--json] [SCENE ...]\n");
+                            "[--changes N] [--quick] [--json] [SCENE ...]\n");
             return 1;
         } else if (nscenes < 32) scenes[nscenes++] = argv[i];
     }
@@ -339,7 +451,7 @@ int main(int argc, char **argv)
         if (!dir) dir = "../shared/scenes";
         if (access(dir, F_OK) != 0) dir = "../../shared/scenes";
         const char *names[3] = {"stanford-bunny.obj", "showcase/showcase.obj.gz", "dragon-1600k.obj.gz"};
-        for (int i = 0; i < 3; i++) {
+        for (int i = 0; i < (quick ? 2 : 3); i++) {
             snprintf(defaults[i], sizeof defaults[i], "%s/%s", dir, names[i]);
             scenes[nscenes++] = defaults[i];
         }
