@@ -757,10 +757,10 @@ KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32
 /* A job renders frames asynchronously on its own pool of pthreads, progressively (after the
  * original design, thesis sec. 2.3-2.4): it first traces a coarse grid, every grid_spacing-th
  * pixel in x and y (plus the last column and row, so every pixel lies inside a cell of traced
- * pixels), timing each traced pixel into a cost buffer, interpolates all other pixels from the
- * traced ones and reports that image; then it halves the spacing, tracing only the pixels new
- * to the finer grid (never one already traced), and reports the interpolated image again, down
- * to spacing 1, where every pixel has been traced exactly once. With aa_mode KDRT_AA_ADAPTIVE a
+ * pixels), timing the traced pixels (in groups of 8) into a cost buffer, interpolates all
+ * other pixels from the traced ones and reports that image; then it halves the spacing,
+ * tracing only the pixels new to the finer grid (never one already traced), and reports the
+ * interpolated image again, down to spacing 1, where every pixel has been traced exactly once. With aa_mode KDRT_AA_ADAPTIVE a
  * final adaptive-supersampling pass follows (the levels preview with centre rays). The last
  * image of a frame is bit-identical to kdrt_render() with the same render options.
  *
@@ -774,10 +774,13 @@ KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32
  * position (weight 0.41 there), so images are blurrier and jump at traced pixels; bilinear has a
  * lower error at every level (tests/bench/bench_progressive.c measures both).
  *
- * Load balancing: each level's rows are split into threads * pieces_per_thread pieces of equal
- * predicted time, the prediction being the cost buffer of the previous level interpolated to the
- * new pixels (the first level assumes a uniform cost); worker threads take pieces in order.
- * The per-level ratio of the busiest thread's tracing time to the mean is reported.
+ * Load balancing: each level's pixels, as row segments in 16 x 16 tile order, are split into
+ * threads * pieces_per_thread pieces of equal predicted time, the prediction being the cost
+ * buffer of the previous level interpolated to the new pixels (the first level assumes a
+ * uniform cost); worker threads take pieces in order. The per-level ratio of the busiest
+ * thread's tracing time (thread CPU time) to the mean is reported. A job without a callback
+ * skips interpolating the levels (kdrt_job_copy_image() of a cancelled frame interpolates on
+ * demand).
  *
  * Callback: after each level, from one of the job's worker threads (always the same one, never
  * two calls at once, never the caller's thread). progress->rgb is a read-only view of the image,
