@@ -762,7 +762,8 @@ KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32
  * tracing only the pixels new to the finer grid (never one already traced), and reports the
  * interpolated image again, down to spacing 1, where every pixel has been traced exactly once.
  * With aa_mode KDRT_AA_ADAPTIVE a final adaptive-supersampling pass follows (the levels preview
- * with centre rays). The last image of a frame is bit-identical to kdrt_render() with the same render options.
+ * with centre rays). The last image of a frame is bit-identical to kdrt_render() with the same
+ * render options.
  *
  * Interpolation (KDRT_INTERP_BILINEAR, the default): a pixel at (x, y) inside the grid cell with
  * traced corners c00 (x0, y0), c10 (x1, y0), c01 (x0, y1), c11 (x1, y1) gets, with
