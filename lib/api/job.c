@@ -58,6 +58,11 @@ struct kdrt_job {
     kdrt_camera camera;
     kdrt__render_ctx ctx;
     bool ctx_ready;
+    /* What ctx was prepared from (see ctx_current): copies of the scene's lights and materials. */
+    kdrt_light *ctx_lights;
+    kdrt_material *ctx_materials;
+    size_t ctx_light_count, ctx_material_count;
+    bool ctx_headlight;
     kdrt__prog_frame frame;
 
     /* Frame control (mu). */
@@ -341,8 +346,31 @@ static void wait_idle(kdrt_job *job)
 
 /* Set up and launch a frame; the job is idle and mu held. On failure the job stays idle with
  * status set to the error. */
-static kdrt_status launch(kdrt_job *job)
+/* Whether the prepared lights and emitters still describe the scene. Preparing them scans every
+ * triangle for emissive materials (about 1 ms on the showcase scene, half of a camera change's
+ * latency), and a camera move changes none of it. They depend on the scene's lights and
+ * materials (compared byte for byte with copies taken when they were prepared: a difference in
+ * padding only costs a rebuild), on area_light_samples, and for the headlight on the camera
+ * (then they are rebuilt; without emitters that is cheap). The geometry of a tree's scene is
+ * fixed. */
+static bool ctx_current(const kdrt_job *job)
 {
+    const kdrt_scene *sc = job->tree->scene;
+    if (!job->ctx_ready || job->ctx_headlight) return false;
+    if (job->ctx.opt.area_light_samples != job->opt.render.area_light_samples) return false;
+    if (sc->light_count != job->ctx_light_count || sc->material_count != job->ctx_material_count) return false;
+    if (sc->light_count && memcmp(sc->lights, job->ctx_lights, sc->light_count * sizeof *sc->lights)) return false;
+    return !sc->material_count ||
+           !memcmp(sc->materials, job->ctx_materials, sc->material_count * sizeof *sc->materials);
+}
+
+static kdrt_status prepare_ctx(kdrt_job *job)
+{
+    if (ctx_current(job)) {
+        job->ctx.camera = job->camera;
+        job->ctx.opt = job->opt.render;
+        return KDRT_OK;
+    }
     if (job->ctx_ready) kdrt__render_ctx_free(&job->ctx);
     job->ctx_ready = false;
     memset(&job->ctx, 0, sizeof job->ctx);
@@ -353,9 +381,29 @@ static kdrt_status launch(kdrt_job *job)
     job->ctx.camera = job->camera;
     job->ctx.opt = job->opt.render;
     kdrt_status s = kdrt__render_ctx_init(&job->ctx);
+    if (s != KDRT_OK) return s;
+    job->ctx_ready = true;
+    const kdrt_scene *sc = job->tree->scene;
+    free(job->ctx_lights);
+    free(job->ctx_materials);
+    job->ctx_lights = kdrt__malloc_array(sc->light_count ? sc->light_count : 1, sizeof *sc->lights);
+    job->ctx_materials = kdrt__malloc_array(sc->material_count ? sc->material_count : 1, sizeof *sc->materials);
+    job->ctx_light_count = sc->light_count;
+    job->ctx_material_count = sc->material_count;
+    /* without the copies the next frame simply prepares everything again */
+    job->ctx_headlight = !job->ctx_lights || !job->ctx_materials ||
+                         (sc->light_count == 0 && job->ctx.light_count == 1);
+    if (job->ctx_lights && sc->light_count) memcpy(job->ctx_lights, sc->lights, sc->light_count * sizeof *sc->lights);
+    if (job->ctx_materials && sc->material_count)
+        memcpy(job->ctx_materials, sc->materials, sc->material_count * sizeof *sc->materials);
+    return KDRT_OK;
+}
+
+static kdrt_status launch(kdrt_job *job)
+{
+    kdrt_status s = prepare_ctx(job);
     bool adaptive = job->opt.render.aa_mode == KDRT_AA_ADAPTIVE;
     if (s == KDRT_OK) {
-        job->ctx_ready = true;
         job->frame.interpolation = job->opt.interpolation;
         s = kdrt__prog_frame_reset(&job->frame, job->camera.width, job->camera.height, pieces(job),
                                    adaptive);
@@ -407,6 +455,8 @@ static void stop_threads(kdrt_job *job)
 static void job_free(kdrt_job *job)
 {
     if (job->ctx_ready) kdrt__render_ctx_free(&job->ctx);
+    free(job->ctx_lights);
+    free(job->ctx_materials);
     kdrt__prog_frame_free(&job->frame);
     pthread_cond_destroy(&job->barrier_cv);
     pthread_cond_destroy(&job->done_cv);

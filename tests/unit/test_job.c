@@ -556,6 +556,33 @@ static void test_restart_scene_change(void **state)
     assert_all_traced_once(job, 31, 19);
     assert_image_equal(job, ref, 31, 19);
     free(ref);
+
+    /* The job keeps its prepared lights across restarts while lights and materials are unchanged
+     * (a camera move), and prepares them again when a material changes: a camera move, then a
+     * material made emissive (an area light), then the light removed, each equal to kdrt_render. */
+    for (int step = 0; step < 5; step++) {
+        kdrt_scene_info si;
+        assert_int_equal(kdrt_scene_get_info(scene, &si), KDRT_OK);
+        kdrt_material m;
+        assert_int_equal(kdrt_scene_get_material(scene, 0, &m), KDRT_OK);
+        if (step == 0 || step == 3) {
+            assert_int_equal(kdrt_camera_orbit(c, NULL, KDRT_DIRECTION_LEFT, 10.0f), KDRT_OK);
+        } else if (step == 1) {
+            /* no lights: emissive materials become the lights */
+            while (si.light_count) assert_int_equal(kdrt_scene_remove_light(scene, --si.light_count), KDRT_OK);
+            m.emission[0] = m.emission[1] = m.emission[2] = 0.7f;
+            assert_int_equal(kdrt_scene_set_material(scene, 0, &m), KDRT_OK);
+        } else if (step == 2 || step == 4) {
+            m.emission[1] = step == 2 ? 3.0f : 0.1f;   /* only the material changes */
+            assert_int_equal(kdrt_scene_set_material(scene, 0, &m), KDRT_OK);
+        }
+        ref = reference(t, c, &o.render);
+        assert_int_equal(kdrt_job_restart(job, c, NULL), KDRT_OK);
+        assert_int_equal(kdrt_job_wait(job), KDRT_OK);
+        assert_all_traced_once(job, 31, 19);
+        assert_image_equal(job, ref, 31, 19);
+        free(ref);
+    }
     kdrt_job_destroy(job);
     kdrt_camera_release(c);
     kdrt_tree_release(t);
