@@ -67,6 +67,7 @@ typedef struct kdrt__wt_ray {
                              that the winding (the sign of U, V, W) is preserved */
     float sx, sy, sz;     /* shear: dir[kx]/dir[kz], dir[ky]/dir[kz], 1/dir[kz] */
     float org_dir[6];     /* org, dir for the projection test */
+    float okx, oky, okz;  /* org[kx], org[ky], org[kz] */
 } kdrt__wt_ray;
 
 static inline void kdrt__wt_ray_init(kdrt__wt_ray *r, const float org[3], const float dir[3])
@@ -86,6 +87,9 @@ static inline void kdrt__wt_ray_init(kdrt__wt_ray *r, const float org[3], const 
     r->sx = dir[kx] / dir[kz];
     r->sy = dir[ky] / dir[kz];
     r->sz = 1.0f / dir[kz];
+    r->okx = org[kx];
+    r->oky = org[ky];
+    r->okz = org[kz];
     for (int i = 0; i < 3; i++) {
         r->org[i] = org[i];
         r->org_dir[i] = org[i];
@@ -115,28 +119,39 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
 {
     const float *p = tri->data;
     const int kx = r->kx, ky = r->ky, kz = r->kz;
+    const float ox = r->okx, oy = r->oky, oz = r->okz, sx = r->sx, sy = r->sy;
     /* vertices relative to the origin, in the permuted frame */
-    const float ax = p[kx] - r->org[kx], ay = p[ky] - r->org[ky], az = p[kz] - r->org[kz];
-    const float bx = p[3 + kx] - r->org[kx], by = p[3 + ky] - r->org[ky], bz = p[3 + kz] - r->org[kz];
-    const float cx = p[6 + kx] - r->org[kx], cy = p[6 + ky] - r->org[ky], cz = p[6 + kz] - r->org[kz];
+    const float ax = p[kx] - ox, ay = p[ky] - oy, az = p[kz] - oz;
+    const float bx = p[3 + kx] - ox, by = p[3 + ky] - oy, bz = p[3 + kz] - oz;
+    const float cx = p[6 + kx] - ox, cy = p[6 + ky] - oy, cz = p[6 + kz] - oz;
     /* shear onto the ray's 2D plane (eq. 1) */
-    const float Ax = ax - r->sx * az, Ay = ay - r->sy * az;
-    const float Bx = bx - r->sx * bz, By = by - r->sy * bz;
-    const float Cx = cx - r->sx * cz, Cy = cy - r->sy * cz;
+    const float Ax = ax - sx * az, Ay = ay - sy * az;
+    const float Bx = bx - sx * bz, By = by - sy * bz;
+    const float Cx = cx - sx * cz, Cy = cy - sy * cz;
     /* scaled barycentrics: 2D edge functions */
     float U = Cx * By - Cy * Bx;
     float V = Ax * Cy - Ay * Cx;
-    /* most rejections are decided by two edges; W only when U and V agree (or one is 0) */
-    if ((U < 0.0f && V > 0.0f) | (U > 0.0f && V < 0.0f)) return 0;
+    /* Most rejections are decided by two edges: strictly opposite signs have a negative
+     * product (one multiply instead of four compares). A product that underflows to 0 does not
+     * reject here, the exact sign test below does. */
+    const float UV = U * V;
+    if (UV < 0.0f) return 0;
     float W = Bx * Ay - By * Ax;
-    if (KDRT__UNLIKELY((U == 0.0f) | (V == 0.0f) | (W == 0.0f))) {
+    if (KDRT__LIKELY(fabsf(UV * W) > 0.0f)) {
+        /* Common case: no edge function is 0 (nor the products underflowed or are NaN), and U, V
+         * have the same sign, so the signs are mixed exactly when W's sign bit differs from U's. */
+        uint32_t bu, bw;
+        memcpy(&bu, &U, sizeof bu);
+        memcpy(&bw, &W, sizeof bw);
+        if ((bu ^ bw) >> 31) return 0;
+    } else {
         /* exact products in double decide the sign of a (near-)zero edge function */
         U = (float)((double)Cx * (double)By - (double)Cy * (double)Bx);
         V = (float)((double)Ax * (double)Cy - (double)Ay * (double)Cx);
         W = (float)((double)Bx * (double)Ay - (double)By * (double)Ax);
+        /* mixed signs (not all >= 0 and not all <= 0) miss, either winding hits */
+        if (((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f))) return 0;
     }
-    /* one branch: mixed signs (not all >= 0 and not all <= 0) miss, either winding hits */
-    if (((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f))) return 0;
     const float det = U + V + W;
     if (det == 0.0f) return 0; /* ray in the triangle's plane, or a degenerate triangle */
     /* The inside test has decided the hit; t is not taken from the paper's scaled
@@ -146,8 +161,8 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
      * sibenik) T/det lost up to 2.6e-3 of t. Instead t is the plane distance
      * ((v0 - org) . n) / (dir . n), n = (v1 - v0) x (v2 - v0), in double: the differences of
      * floats are exact there and the products nearly so, so t is correct to a few ulp of float
-     * whenever the hit is not grazing (where any t is ill-conditioned). Cost, measured with
-     * callgrind on bench_rays (dragon, 256^2): +3% instructions in closest hit, +2% any hit. */
+     * whenever the hit is not grazing (where any t is ill-conditioned). It runs only for the few
+     * triangles that pass the inside test. */
     double t = kdrt__tri_plane_t(p, r);
     /* The hit point lies in the triangle, so its t lies within the vertices' extent along the
      * dominant axis, [min, max] of Sz * (az, bz, cz). Where the inside test and the plane
@@ -155,7 +170,8 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
      * consistent with the decision, and with the cells holding the triangle, which the
      * traversal's early exit relies on. */
     const float za = r->sz * az, zb = r->sz * bz, zc = r->sz * cz;
-    const float zlo = fminf(za, fminf(zb, zc)), zhi = fmaxf(za, fmaxf(zb, zc));
+    const float zab_lo = za < zb ? za : zb, zab_hi = za < zb ? zb : za;
+    const float zlo = zab_lo < zc ? zab_lo : zc, zhi = zab_hi > zc ? zab_hi : zc;
     t = t < (double)zlo ? (double)zlo : t;
     t = t > (double)zhi ? (double)zhi : t;
     if (!(t >= (double)tnear && t <= (double)tfar)) return 0; /* NaN (dir . n == 0) misses */
