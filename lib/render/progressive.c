@@ -376,6 +376,13 @@ static void interp_row_thesis(const float *canvas, uint32_t w, uint32_t h, uint3
     }
 }
 
+/* o = top + fy (bottom - top) over n floats; restrict so that the compiler vectorises it. */
+static void lerp_rows(float *restrict o, const float *restrict top, const float *restrict bottom,
+                      float fy, size_t n)
+{
+    for (size_t k = 0; k < n; k++) o[k] = top[k] + fy * (bottom[k] - top[k]);
+}
+
 /* A grid row interpolated along x: traced pixels copied, the others a + fx (b - a). */
 static void interp_x(const float *src, uint32_t w, const uint32_t *ix0, const uint32_t *ix1,
                      const float *fxs, float *dst)
@@ -422,8 +429,7 @@ static void interp_band(const float *canvas, uint32_t w, uint32_t h, uint32_t s,
         } else if (y == y1) {
             memcpy(o, bottom, rw * sizeof(float));   /* the last image row, traced */
         } else {
-            float fy = (float)(y - y0) / (float)(y1 - y0);
-            for (size_t k = 0; k < rw; k++) o[k] = top[k] + fy * (bottom[k] - top[k]);
+            lerp_rows(o, top, bottom, (float)(y - y0) / (float)(y1 - y0), rw);
         }
     }
 }
