@@ -39,6 +39,11 @@ static inline float max3f(float a, float b, float c)
     return m > c ? m : c;
 }
 
+static inline int is_empty_leaf(kdrt__node n)
+{
+    return (n.bits & 3u) == KDRT__NODE_LEAF && n.word.prim_count == 0;
+}
+
 /* Validate the ray and clip it to the bounds (slab test). 0: the ray misses. */
 static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt_ray *ray)
 {
@@ -129,18 +134,27 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
             } else if (tsplit > tmax + slack) {
                 idx = near; /* the ray leaves this cell before the plane */
             } else {
-                if (KDRT__LIKELY(sp < KDRT__TRAVERSE_STACK)) {
-                    const float lo = tsplit - slack;
-                    stack[sp].node = far;
-                    stack[sp].tmin = lo > tmin ? lo : tmin;
-                    stack[sp].tmax = tmax;
-                    sp++;
+                /* Both children. An empty leaf among them is skipped here rather than visited
+                 * (one stack entry and a leaf exit fewer; SAH trees with the empty-space bonus
+                 * cut off many). The two children share a cache line, so the look costs little. */
+                const float lo = tsplit - slack, hi = tsplit + slack;
+                if (KDRT__UNLIKELY(is_empty_leaf(nodes[near]))) {
+                    tmin = lo > tmin ? lo : tmin;
+                    idx = far;
                 } else {
-                    overflow = 1; /* the brute-force pass below restores correctness */
+                    if (!is_empty_leaf(nodes[far])) {
+                        if (KDRT__LIKELY(sp < KDRT__TRAVERSE_STACK)) {
+                            stack[sp].node = far;
+                            stack[sp].tmin = lo > tmin ? lo : tmin;
+                            stack[sp].tmax = tmax;
+                            sp++;
+                        } else {
+                            overflow = 1; /* the brute-force pass below restores correctness */
+                        }
+                    }
+                    tmax = hi < tmax ? hi : tmax;
+                    idx = near;
                 }
-                const float hi = tsplit + slack;
-                tmax = hi < tmax ? hi : tmax;
-                idx = near;
             }
             n = nodes[idx];
             axis = n.bits & 3u;
