@@ -3,7 +3,7 @@
  * The thesis ran one scheduler thread, one worker per grid level and a canvas thread, signalling
  * with one condition variable (sec. 2.3, fig. 27-29). Here a fixed pool of T workers runs every
  * phase of a frame together (trace a level, interpolate it, ..., see render/progressive.h),
- * taking pieces of the phase's rows from a shared counter, and meets at a barrier after each
+ * taking pieces of the phase's work items from a shared counter, and meets at a barrier after each
  * phase. The last thread to arrive at a barrier does the serial step while the others are held:
  * it decides for all of them whether the frame goes on (the cancel flag is read there once, so
  * every thread takes the same path through the barriers and none can be left waiting), plans
