@@ -1,7 +1,8 @@
 /* progressive.h - the progressive frame of a render job (kdrt_job): grid levels, the cost
- * buffer, interpolation and the split of each level's work items into pieces of equal predicted time
- * (after the original design, thesis sec. 2.3-2.4 and 4.2). The threads live in api/job.c; these
- * functions are what one thread does with one work item (a row segment, row or band), plus the serial planning between phases.
+ * buffer, interpolation and the split of each level's work items into pieces of equal
+ * predicted time (after the original design, thesis sec. 2.3-2.4 and 4.2). The threads live in
+ * api/job.c; these functions are what one thread does with one work item (a row segment, a row
+ * or a band of rows), plus the serial planning between phases.
  *
  * Grid of level s (s a power of two): the columns X_s = {x : x % s == 0} u {w - 1} and the rows
  * Y_s = {y : y % s == 0} u {h - 1}; its pixels are X_s x Y_s. The last column and row are added
