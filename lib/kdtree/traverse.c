@@ -182,7 +182,9 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
         for (;;) {
             if (sp == 0) goto done;
             sp--;
-            if (!(best_t < stack[sp].tmin)) break;
+            /* any hit: best_t stays tfar, and every entry starts before it (a push needs
+             * tsplit - slack <= tmax <= tfar, up to rounding; an extra visit is harmless) */
+            if (any || !(best_t < stack[sp].tmin)) break;
         }
         idx = stack[sp].node;
         tmin = stack[sp].tmin;
