@@ -5,6 +5,15 @@
 #   scripts/fuzz.sh build           build only (build-fuzz/fuzz_{obj,mtl,kdtree})
 #   scripts/fuzz.sh run obj [ARGS]  run one target with extra libFuzzer arguments
 #                                   (e.g. -runs=10000000 -jobs=1), corpus build-fuzz/corpus/obj
+#   scripts/fuzz.sh long [TARGET..] the issue-9 acceptance run: FUZZ_RUNS (default 10000000)
+#                                   executions per target, one after the other, under nice -n 5;
+#                                   corpus build-fuzz/long/TARGET (seeded from the seed corpus,
+#                                   kept between runs), log build-fuzz/long-TARGET.log
+#
+# Rates (2 shared cores, load average 5-6, ASan+UBSan, -max_len=16384), before -> after the
+# 4 KiB read chunk and the coverage-free builder/renderer: obj ~1900 -> 3000-4400 exec/s, mtl
+# ~1800 -> 5000-5700, kdtree ~16000 -> 9400-10200 (unchanged target; the lower figure is the
+# loaded machine). See docs/bad-input.md for the long-run figures.
 #
 # Environment: FUZZ_TIME (seconds per target, default 60), FUZZ_TARGETS (default
 # "obj mtl kdtree"), FUZZ_BUILD (default build-fuzz), KDRT_SCENES (default ../shared/scenes),
@@ -127,7 +136,7 @@ run() {
     # stdin from /dev/null: an input naming /dev/stdin as its mtllib must not hang the run.
     "$B/fuzz_$t" $dict -max_len=16384 -timeout=10 -rss_limit_mb=2048 -use_value_profile=0 \
         -detect_leaks=1 -artifact_prefix="$B/artifacts/$t-" -print_final_stats=1 "$@" \
-        "$B/corpus/$t" < /dev/null
+        "${CORPUS:-$B/corpus}/$t" < /dev/null
 }
 
 case "${1:-all}" in
@@ -149,5 +158,24 @@ all)
     done
     exit $status
     ;;
-*) echo "usage: $0 [build | run TARGET [libFuzzer args] | all]" >&2; exit 2 ;;
+long)
+    shift
+    build
+    corpus
+    status=0
+    for t in ${*:-$TARGETS}; do
+        mkdir -p "$B/long/$t"
+        cp -n "$B/corpus/$t"/* "$B/long/$t/" 2>/dev/null || true
+        echo "== fuzz_$t: ${FUZZ_RUNS:-10000000} runs, log $B/long-$t.log"
+        if ! CORPUS="$B/long" nice -n 5 "$0" run-only "$t" -runs="${FUZZ_RUNS:-10000000}" \
+            > "$B/long-$t.log" 2>&1; then
+            status=1
+            echo "fuzz_$t FAILED; see $B/long-$t.log and $B/artifacts/" >&2
+        fi
+        grep -E '^Done|^stat::(number_of_executed_units|average_exec_per_sec|peak_rss)' "$B/long-$t.log"
+    done
+    exit $status
+    ;;
+run-only) shift; t=$1; shift; run "$t" "$@" ;;
+*) echo "usage: $0 [build | run TARGET [libFuzzer args] | long [TARGET..] | all]" >&2; exit 2 ;;
 esac
