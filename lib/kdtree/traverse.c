@@ -19,6 +19,9 @@
 #include "kdtree/traverse.h"
 
 #include <float.h>
+#if defined(__SSE2__)
+#  include <emmintrin.h>
+#endif
 
 typedef struct stack_entry {
     uint32_t node;
@@ -27,8 +30,8 @@ typedef struct stack_entry {
 
 typedef struct ray_setup {
     kdrt__wt_ray tri_ray;
-    float inv[3];
-    float slack[3];
+    float inv[4];     /* [3] unused (written by the vector setup) */
+    float slack[4];
     uint32_t sign[3]; /* 1 when dir[axis] is negative (including -0): the near child is the right one */
     float t0, t1;     /* the ray clipped to the tree's bounds */
 } ray_setup;
@@ -54,6 +57,39 @@ static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt
     if (!(om < INFINITY) || !(dm > 0.0f && dm < INFINITY) || !(ray->tnear <= ray->tfar)) return 0;
     if (tree->node_count == 0 || tree->triangle_count == 0) return 0;
     float t0 = ray->tnear, t1 = ray->tfar;
+#if defined(__SSE2__)
+    /* The scalar loop below, one axis per lane with the same roundings; min and max take their
+     * operands in the order that reproduces its NaN behaviour (minps/maxps return the second
+     * operand when a comparison fails). Lane 3 is zeroed, which makes it a parallel slab that
+     * the origin is inside: no constraint. */
+    const __m128 keep = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
+    const __m128 absm = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
+    const __m128 O = _mm_and_ps(_mm_loadu_ps(o), keep);       /* org[0..2], dir[0] */
+    const __m128 D = _mm_and_ps(_mm_loadu_ps(d), keep);       /* dir[0..2], tnear */
+    const __m128 LO = _mm_and_ps(_mm_loadu_ps(tree->bounds_min), keep);
+    const __m128 HI = _mm_and_ps(_mm_loadu_ps(tree->bounds_max), keep);
+    const __m128 par = _mm_cmpeq_ps(D, _mm_setzero_ps());
+    if (_mm_movemask_ps(_mm_and_ps(par, _mm_or_ps(_mm_cmplt_ps(O, LO), _mm_cmpgt_ps(O, HI))))) return 0;
+    const int neg = _mm_movemask_ps(D); /* sign bits, -0 included */
+    for (int a = 0; a < 3; a++) s->sign[a] = (uint32_t)(neg >> a) & 1u;
+    const __m128 INV = _mm_div_ps(_mm_set1_ps(1.0f), D);
+    const __m128 M = _mm_max_ps(_mm_max_ps(_mm_and_ps(O, absm), _mm_and_ps(LO, absm)), _mm_and_ps(HI, absm));
+    const __m128 SLACK = _mm_andnot_ps(par, _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(8.0f * FLT_EPSILON), M),
+                                                       _mm_and_ps(INV, absm)));
+    const __m128 TA = _mm_mul_ps(_mm_sub_ps(LO, O), INV), TB = _mm_mul_ps(_mm_sub_ps(HI, O), INV);
+    __m128 TN = _mm_sub_ps(_mm_min_ps(TA, TB), SLACK), TF = _mm_add_ps(_mm_max_ps(TB, TA), SLACK);
+    TN = _mm_or_ps(_mm_and_ps(par, _mm_set1_ps(-INFINITY)), _mm_andnot_ps(par, TN));
+    TF = _mm_or_ps(_mm_and_ps(par, _mm_set1_ps(INFINITY)), _mm_andnot_ps(par, TF));
+    __m128 T0 = _mm_max_ps(TN, _mm_set1_ps(t0)), T1 = _mm_min_ps(TF, _mm_set1_ps(t1));
+    T0 = _mm_max_ps(T0, _mm_shuffle_ps(T0, T0, _MM_SHUFFLE(1, 0, 3, 2)));
+    T0 = _mm_max_ps(T0, _mm_shuffle_ps(T0, T0, _MM_SHUFFLE(2, 3, 0, 1)));
+    T1 = _mm_min_ps(T1, _mm_shuffle_ps(T1, T1, _MM_SHUFFLE(1, 0, 3, 2)));
+    T1 = _mm_min_ps(T1, _mm_shuffle_ps(T1, T1, _MM_SHUFFLE(2, 3, 0, 1)));
+    t0 = _mm_cvtss_f32(T0);
+    t1 = _mm_cvtss_f32(T1);
+    _mm_storeu_ps(s->inv, INV);
+    _mm_storeu_ps(s->slack, SLACK);
+#else
     for (int a = 0; a < 3; a++) {
         const float lo = tree->bounds_min[a], hi = tree->bounds_max[a];
         s->sign[a] = signbit(d[a]) ? 1u : 0u;
@@ -71,6 +107,7 @@ static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt
         if (tn > t0) t0 = tn; /* NaN (denormal direction) leaves the interval unchanged */
         if (tf < t1) t1 = tf;
     }
+#endif
     if (!(t0 <= t1)) return 0;
     s->t0 = t0;
     s->t1 = t1;

@@ -121,9 +121,11 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     const float ox = r->okx, oy = r->oky, oz = r->okz, sx = r->sx, sy = r->sy;
     /* vertices relative to the origin, in the permuted frame */
-    const float ax = p[kx] - ox, ay = p[ky] - oy, az = p[kz] - oz;
-    const float bx = p[3 + kx] - ox, by = p[3 + ky] - oy, bz = p[3 + kz] - oz;
-    const float cx = p[6 + kx] - ox, cy = p[6 + ky] - oy, cz = p[6 + kz] - oz;
+    /* one pointer per component with constant offsets: three index registers, not nine */
+    const float *px = p + kx, *py = p + ky, *pz = p + kz;
+    const float ax = px[0] - ox, ay = py[0] - oy, az = pz[0] - oz;
+    const float bx = px[3] - ox, by = py[3] - oy, bz = pz[3] - oz;
+    const float cx = px[6] - ox, cy = py[6] - oy, cz = pz[6] - oz;
     /* shear onto the ray's 2D plane (eq. 1) */
     const float Ax = ax - sx * az, Ay = ay - sy * az;
     const float Bx = bx - sx * bz, By = by - sy * bz;
