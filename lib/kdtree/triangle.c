@@ -20,7 +20,15 @@
  * 4-7% of rays aimed at shared vertices and edges; the watertight test leaks none (also none in
  * tests/unit/test_traverse.c on dragon, armadillo, a quantized icosphere and a cube). Neither
  * wins on both counts, and a leak is a visible hole, so the watertight test is the default;
- * KDRT_TRI_TEST_WALD switches at compile time. */
+ * KDRT_TRI_TEST_WALD switches at compile time.
+ *
+ * t of the watertight test: the paper's T/det (scaled barycentric combination of the sheared z)
+ * was off by up to 2.6e-3 relative on the large triangles of interiors seen from close by
+ * (bench_embree_secondary --dump on sponza: 154 of 158 disagreeing primary rays had Embree right;
+ * sibenik: 61 of 67k hits in test_traverse beyond 1e-5). It is now the plane distance in double,
+ * clamped to the triangle's extent along the ray (triangle.h): worst 1.6e-7 relative on the
+ * same sibenik rays, 0 Embree-right disagreements on sponza, at +3% instructions on dragon
+ * closest hit before the rest of that change's tuning. */
 #include "kdtree/triangle.h"
 
 #include <string.h>
