@@ -18,9 +18,9 @@
  *    which bounds the rounding of (split - org) * inv_dir.
  *
  * Where the time goes (callgrind, dragon, bench_rays' 256^2 primary rays, SAH tree of
- * kdrt_build_options_init): about 1850 instructions per closest-hit ray, 27 inner nodes at ~25
- * instructions each, 6 leaves, 13 triangle tests at ~44; the ray setup ~150. Simulated branch
- * prediction puts ~26 mispredictions on a ray, two thirds of them on the inner-node cases and the
+ * kdrt_build_options_init): about 1780 instructions per closest-hit ray, 27 inner nodes at ~25
+ * instructions each, 6 leaves, 13 triangle tests at ~44, the ray setup ~150 (before SSE2).
+ * Simulated branch prediction puts ~26 mispredictions on a ray, two thirds of them on the inner-node cases and the
  * leaf exit: the loop is bound by the node-to-node chain and its branches, not by arithmetic.
  * Measured and kept: skipping an empty-leaf child when both children are crossed (-2%
  * instructions, +6% CPU throughput); the SSE2 slab setup. Measured and dropped: a branch-free
