@@ -1,34 +1,13 @@
 # Sources of libkdrt, one group per subsystem.
-# While subsystems land in parallel, a listed file that does not exist yet is skipped.
-fs = import('fs')
-kdrt_sources = []
-foreach f : [
-    'api/scene.c',
-    'api/tree.c',
-    'api/query.c',
-    'api/render.c',
-    'api/job.c',
-    'camera/camera.c',
-    'core/status.c',
-    'core/util.c',
-    'io/obj.c',
-    'io/mtl.c',
-    'io/text.c',
-    'io/kdtree_file.c',
-    'kdtree/build.c',
-    'kdtree/triangle.c',
-    'kdtree/traverse.c',
-    'render/shade.c',
-    'render/sample.c',
-    'render/frame.c',
-    'render/image.c',
-    'render/progressive.c',
-    'scene/scene.c',
-  ]
-  if fs.exists(f)
-    kdrt_sources += files(f)
-  endif
-endforeach
+kdrt_sources = files(
+  'api/job.c', 'api/query.c', 'api/render.c', 'api/scene.c', 'api/tree.c',
+  'camera/camera.c',
+  'core/status.c', 'core/util.c',
+  'io/kdtree_file.c', 'io/mtl.c', 'io/obj.c', 'io/text.c',
+  'kdtree/build.c', 'kdtree/traverse.c', 'kdtree/triangle.c',
+  'render/frame.c', 'render/image.c', 'render/progressive.c', 'render/sample.c', 'render/shade.c',
+  'scene/scene.c',
+)
 
 kdrt_deps = [m_dep, thread_dep, openmp_dep, cglm_dep, zlib_dep, xxhash_dep, stb_dep]
 kdrt_c_args = ['-DKDRT_BUILDING_LIBRARY']

@@ -1,6 +1,4 @@
 # cmocka unit tests. Each links the static internal build of lib/.
-# A test whose first source file does not exist yet is skipped (subsystems land in parallel).
-fs = import('fs')
 unit_tests = {
   'status': ['test_status.c'],
   'scene': ['test_scene.c', 'testutil.c'],
@@ -15,9 +13,6 @@ unit_tests = {
   'job': ['test_job.c', 'testutil.c'],
 }
 foreach name, srcs : unit_tests
-  if not fs.exists(srcs[0])
-    continue
-  endif
   exe = executable('test_' + name, srcs,
     dependencies: [kdrt_internal_dep, cmocka_dep],
     include_directories: [inc_public, inc_lib])
