@@ -25,6 +25,7 @@
 #include "kdtree/kdtree.h"
 #include "kdtree/traverse.h"
 #include "render/progressive.h"
+#include "render/render.h"
 
 #include <pthread.h>
 #include <stdlib.h>
@@ -118,28 +119,11 @@ void kdrt_job_options_init(kdrt_job_options *o)
     o->pieces_per_thread = 1;
 }
 
-/* The same limits as kdrt_render() checks (api/render.c keeps its checker static). */
+/* The render part is checked exactly as kdrt_render() checks it, then the job's own fields. */
 static kdrt_status check_options(const char *fn, const kdrt_job_options *j)
 {
-    const kdrt_render_options *o = &j->render;
-    CHECK_ARG(o->max_depth <= 64, "%s: max_depth %u > 64", fn, o->max_depth);
-    CHECK_ARG(isfinite(o->min_contribution) && o->min_contribution >= 0.0f,
-              "%s: min_contribution must be finite and >= 0", fn);
-    CHECK_ARG(kdrt__v3_finite(o->background) && kdrt__v3_finite(o->ambient),
-              "%s: background and ambient must be finite", fn);
-    CHECK_ARG(o->area_light_samples >= 1 && o->area_light_samples <= 4096,
-              "%s: area_light_samples %u not in [1, 4096]", fn, o->area_light_samples);
-    CHECK_ARG(o->aa_mode >= KDRT_AA_OFF && o->aa_mode <= KDRT_AA_UNIFORM, "%s: unknown aa_mode %d", fn,
-              (int)o->aa_mode);
-    CHECK_ARG(isfinite(o->aa_threshold) && o->aa_threshold >= 0.0f, "%s: aa_threshold must be >= 0", fn);
-    CHECK_ARG(o->aa_max_depth <= 8, "%s: aa_max_depth %u > 8", fn, o->aa_max_depth);
-    CHECK_ARG(o->aa_grid >= 1 && o->aa_grid <= 64, "%s: aa_grid %u not in [1, 64]", fn, o->aa_grid);
-    CHECK_ARG(o->threads >= 0, "%s: threads %d < 0 (0 = all cores)", fn, (int)o->threads);
-    CHECK_ARG(o->schedule >= KDRT_SCHEDULE_STATIC && o->schedule <= KDRT_SCHEDULE_GUIDED,
-              "%s: unknown schedule %d", fn, (int)o->schedule);
-    CHECK_ARG(o->tile_size >= 1 && o->tile_size <= 1024, "%s: tile_size %u not in [1, 1024]", fn,
-              o->tile_size);
-    CHECK_ARG(o->reserved == 0, "%s: render.reserved must be 0", fn);
+    kdrt_status s = kdrt__render_check_options(fn, &j->render);
+    if (s != KDRT_OK) return s;
     CHECK_ARG(j->grid_spacing >= 1 && j->grid_spacing <= 1024 &&
                   (j->grid_spacing & (j->grid_spacing - 1)) == 0,
               "%s: grid_spacing %u is not a power of two in [1, 1024]", fn, j->grid_spacing);

@@ -29,7 +29,7 @@ void kdrt_render_options_init(kdrt_render_options *o)
     o->seed = 0;
 }
 
-static kdrt_status check_options(const char *fn, const kdrt_render_options *o)
+kdrt_status kdrt__render_check_options(const char *fn, const kdrt_render_options *o)
 {
     CHECK_ARG(o->max_depth <= 64, "%s: max_depth %u > 64", fn, o->max_depth);
     CHECK_ARG(isfinite(o->min_contribution) && o->min_contribution >= 0.0f,
@@ -74,7 +74,7 @@ static kdrt_status render(const char *fn, const kdrt_tree *tree, const kdrt_came
         kdrt_render_options_init(&defaults);
         options = &defaults;
     }
-    kdrt_status s = check_options(fn, options);
+    kdrt_status s = kdrt__render_check_options(fn, options);
     if (s != KDRT_OK) return s;
     CHECK_ARG(w > 0 && h > 0 && x0 < camera->width && y0 < camera->height && w <= camera->width - x0 &&
                   h <= camera->height - y0,

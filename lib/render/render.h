@@ -93,4 +93,8 @@ void kdrt__sample_adaptive(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py
 kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32_t y0, uint32_t w,
                                 uint32_t h, float *out, kdrt__counters *counters);
 
+/* Argument checks of kdrt_render_options shared by kdrt_render*() and kdrt_job_*() (api/render.c):
+ * KDRT_OK, or KDRT_ERR_INVALID_ARGUMENT with "fn: what" in kdrt_last_error(). */
+kdrt_status kdrt__render_check_options(const char *fn, const kdrt_render_options *o);
+
 #endif
