@@ -6,6 +6,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -29,6 +30,25 @@ bool cli_parse_float(const char *s, float min, float max, float *out)
     if (errno || *end || !isfinite(v) || v < min || v > max) return false;
     *out = (float)v;
     return true;
+}
+
+bool cli_parse_floats(const char *s, float *out, int n)
+{
+    char buf[256];
+    if (strlen(s) >= sizeof buf) return false;
+    strcpy(buf, s);
+    char *save = NULL, *tok = strtok_r(buf, ",", &save);
+    for (int i = 0; i < n; i++) {
+        if (!tok || !cli_parse_float(tok, -1e30f, 1e30f, &out[i])) return false;
+        tok = strtok_r(NULL, ",", &save);
+    }
+    return tok == NULL;
+}
+
+bool cli_ends_with(const char *s, const char *suffix)
+{
+    size_t a = strlen(s), b = strlen(suffix);
+    return a >= b && !strcasecmp(s + a - b, suffix);
 }
 
 const char *cli_format_size(uint64_t bytes, char *buf, size_t size)

@@ -1,4 +1,4 @@
-/* cli.h - small helpers shared by the command-line tools (kdbuild, kdrender): number parsing,
+/* cli.h - small helpers shared by the command-line tools (kdbuild, kdrender, kdview, kdrender-mpi): number parsing,
  * human-readable sizes, a terminal progress bar, JSON string output. Public header only. */
 #ifndef KDRT_TOOLS_CLI_H
 #define KDRT_TOOLS_CLI_H
@@ -12,6 +12,12 @@
 bool cli_parse_long(const char *s, long min, long max, long *out);
 /* Parse a whole finite float in [min, max]; false otherwise. */
 bool cli_parse_float(const char *s, float min, float max, float *out);
+
+/* "x,y,z" -> exactly n comma-separated finite floats (each within +-1e30); false on junk. */
+bool cli_parse_floats(const char *s, float *out, int n);
+
+/* Case-insensitive suffix test ("scene.PNG" ends with ".png"). */
+bool cli_ends_with(const char *s, const char *suffix);
 
 /* "1.5 KiB", "12.3 MiB", "512 B": binary units, three significant digits. Returns buf. */
 const char *cli_format_size(uint64_t bytes, char *buf, size_t size);
