@@ -35,6 +35,30 @@ $MPIRUN "$MPI_TOOL" "$T/demo.kdtree" $common --mpi-tile 17 --prepass 0 --prefetc
 if [ $? -eq 0 ] && cmp -s "$T/ref.pfm" "$T/mpi2.pfm"; then ok "image, 17px tiles, row-major, no prefetch == kdrender"
 else bad "image, 17px tiles"; cat "$T/image2.err"; fi
 
+# --- --light and --material: applied identically on every rank (image and frames) -------------
+lm="--size 120x90 --threads 1 --light point:0,1.5,1:1,0.9,0.8:2 --light spot:0,1.9,0:0,-1,0:40
+    --light area:-0.2,1.9,-0.2:0.4,0,0:0,0,0.4 --attenuation 1,0,0.1 --material mirror:reflect=0.5:kd=0.1,0.1,0.1
+    --area-samples 4"
+"$KDRENDER" "$T/demo.kdtree" $lm -o "$T/lref.pfm" -q || { echo "kdrender --light failed"; exit 1; }
+$MPIRUN "$MPI_TOOL" "$T/demo.kdtree" $lm --mpi-tile 32 --prepass 4 -o "$T/lmpi.pfm" -q 2>"$T/light.err"
+if [ $? -eq 0 ] && cmp -s "$T/lref.pfm" "$T/lmpi.pfm"; then ok "image with --light/--material == kdrender"
+else bad "image with --light/--material"; cat "$T/light.err"; fi
+# the flags must change the picture, or the comparison above proves nothing
+"$KDRENDER" "$T/demo.kdtree" --size 120x90 --threads 1 -o "$T/lplain.pfm" -q &&
+    ! cmp -s "$T/lref.pfm" "$T/lplain.pfm" && ok "--light/--material change the image" || bad "--light/--material had no effect"
+mkdir "$T/lref" "$T/lseq"
+"$KDRENDER" "$T/demo.kdtree" $lm --frames 3 -o "$T/lref/f.pfm" -q || { echo "kdrender --light --frames failed"; exit 1; }
+$MPIRUN "$MPI_TOOL" "$T/demo.kdtree" $lm --frames 3 -o "$T/lseq/f.pfm" -q 2>"$T/lseq.err"
+rc=$?
+same=0
+for f in 1 2 3; do cmp -s "$T/lref/f_000$f.pfm" "$T/lseq/f_000$f.pfm" && same=$((same + 1)); done
+[ $rc -eq 0 ] && [ $same -eq 3 ] && ok "frames with --light/--material: 3 of 3 == kdrender" ||
+    { bad "frames with --light/--material: exit $rc, $same of 3 identical"; cat "$T/lseq.err"; }
+$MPIRUN "$MPI_TOOL" "$T/demo.kdtree" --size 8x8 --material nosuch:kd=1,0,0 -o "$T/x.png" -q 2>"$T/nomat.err"
+rc=$?
+[ $rc -eq 1 ] && [ "$(grep -c 'no material of that name' "$T/nomat.err")" -eq 1 ] &&
+    ok "unknown --material: exit 1, reported once (rank 0)" || { bad "unknown --material: exit $rc"; cat "$T/nomat.err"; }
+
 # --- frame sequence: every frame once, equal to kdrender --frames ----------------------------
 fr="--size 96x64 --threads 1 --frames 9"
 mkdir "$T/ref" "$T/seq"

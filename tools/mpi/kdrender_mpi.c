@@ -11,6 +11,7 @@
  * Exit codes: 0 success, 1 usage, 2 input (missing/malformed .kdtree, ranks disagree), 3 output,
  * 4 unfinished (a frame failed or the job was interrupted; rerun to complete), 5 other. */
 #include "../cli.h"
+#include "../view_opts.h"
 #include "kdrt.h"
 #include "kdrt_mpi.h"
 
@@ -18,13 +19,12 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <strings.h>
 
 enum { EXIT_USAGE = 1, EXIT_INPUT = 2, EXIT_OUTPUT = 3, EXIT_UNFINISHED = 4, EXIT_OTHER = 5 };
 
 static int g_rank;
 
-static void usage(FILE *f)
+static void usage(FILE *f, const view_opts *d)
 {
     fprintf(f,
             "usage: mpirun -np N kdrender-mpi INPUT.kdtree -o OUTPUT(.png|.ppm|.pfm) [options]\n"
@@ -32,45 +32,25 @@ static void usage(FILE *f)
             "Render a frame sequence (--frames N) or one large image over MPI ranks. Rank 0 hands\n"
             "out frames or tiles on request and renders too; each rank uses --threads threads.\n"
             "\n"
-            "kdrender options (same meaning and defaults):\n"
-            "  -o, --output FILE  --size WxH  --eye X,Y,Z --look-at X,Y,Z --up X,Y,Z  --fov DEG\n"
-            "  --view fit  --orbit YAW,PITCH  --frames N (NAME_0001.EXT ...)\n"
-            "  --aa off|adaptive|jitter|N  --aa-threshold X  --aa-depth N  --max-depth N\n"
-            "  --no-shadows  --ambient R,G,B  --background R,G,B  --area-samples N  --seed N\n"
-            "  --tile N (the renderer's tile)  --threads N (per rank, 0 = all cores)  -q, --quiet\n"
-            "distribution:\n"
-            "  --mpi-tile N       edge of a distributed tile of a single image (default 128)\n"
-            "  --prepass F        cost pre-pass at 1/F resolution orders the tiles, most expensive\n"
-            "                     first (default 8; 0: row-major order, no pre-pass)\n"
-            "  --prefetch K       items a worker holds at once (default: 1 for frames, 2 for tiles)\n"
-            "  --journal FILE     frame journal on rank 0 (default OUTPUT.journal)\n"
-            "  --force            re-render frames that are already on disk\n"
-            "  --json             print a summary (times, bytes, messages) as JSON on stdout\n"
-            "  --mpi              accepted and ignored (kdrender --mpi passes it on)\n"
-            "\n"
-            "Frames are written by the rank that rendered them (atomically); a rerun skips frames on\n"
-            "disk. The output folder must be shared by all ranks.\n"
-            "exit status: 0 ok, 1 usage, 2 input (or the ranks' scenes differ), 3 output,\n"
-            "4 unfinished (failed or interrupted: rerun to complete), 5 other\n");
-}
-
-static bool parse_floats(const char *s, float *out, int n)
-{
-    char buf[256];
-    if (strlen(s) >= sizeof buf) return false;
-    strcpy(buf, s);
-    char *save = NULL, *tok = strtok_r(buf, ",", &save);
-    for (int i = 0; i < n; i++) {
-        if (!tok || !cli_parse_float(tok, -1e30f, 1e30f, &out[i])) return false;
-        tok = strtok_r(NULL, ",", &save);
-    }
-    return tok == NULL;
-}
-
-static bool ends_with(const char *s, const char *suffix)
-{
-    size_t a = strlen(s), b = strlen(suffix);
-    return a >= b && !strcasecmp(s + a - b, suffix);
+            "kdrender options (same meaning and defaults; --threads is per rank):\n"
+            "  -o, --output FILE        .png / .ppm (8-bit sRGB) or .pfm (linear float), by extension\n"
+            "  --frames N               a frame sequence orbiting 360/N degrees each (NAME_0001.EXT ...)\n");
+    view_opts_usage(f, VO_SIZE | VO_CAMERA | VO_LIGHTS | VO_MATERIALS | VO_AA | VO_SHADING | VO_TILES, d);
+    fputs("  -q, --quiet\n"
+          "distribution:\n"
+          "  --mpi-tile N       edge of a distributed tile of a single image (default 128)\n"
+          "  --prepass F        cost pre-pass at 1/F resolution orders the tiles, most expensive\n"
+          "                     first (default 8; 0: row-major order, no pre-pass)\n"
+          "  --prefetch K       items a worker holds at once (default: 1 for frames, 2 for tiles)\n"
+          "  --journal FILE     frame journal on rank 0 (default OUTPUT.journal)\n"
+          "  --force            re-render frames that are already on disk\n"
+          "  --json             print a summary (times, bytes, messages) as JSON on stdout\n"
+          "  --mpi              accepted and ignored (kdrender --mpi passes it on)\n"
+          "\n"
+          "Frames are written by the rank that rendered them (atomically); a rerun skips frames on\n"
+          "disk. The output folder must be shared by all ranks.\n"
+          "exit status: 0 ok, 1 usage, 2 input (or the ranks' scenes differ), 3 output,\n"
+          "4 unfinished (failed or interrupted: rerun to complete), 5 other\n", f);
 }
 
 /* Print on rank 0 only and leave MPI; all ranks reach this with the same code. */
@@ -97,19 +77,20 @@ int main(int argc, char **argv)
         return finish(EXIT_OTHER);
     }
 
+    const unsigned groups = VO_SIZE | VO_CAMERA | VO_LIGHTS | VO_MATERIALS | VO_SHADING | VO_AA | VO_TILES;
+    FILE *msg = g_rank == 0 ? stderr : NULL;   /* rank 0 reports */
     const char *input = NULL, *output = NULL, *journal = NULL;
-    bool quiet = false, json = false, have_eye = false, have_look = false, fit = false, force = false;
-    bool have_orbit = false;
-    float eye[3] = {0, 0, 0}, look[3] = {0, 0, 0}, up[3] = {0, 1, 0}, fov = 45, orbit[2] = {0, 0};
-    long width = 640, height = 480, frames = 0, mpi_tile = 128, prepass = 8, prefetch = 0;
+    bool quiet = false, json = false, force = false;
+    long frames = 0, mpi_tile = 128, prepass = 8, prefetch = 0;
+    view_opts vo;
+    view_opts_init(&vo, "kdrender-mpi", 640, 480, 65536);
     kdrt_render_options opt;
     kdrt_render_options_init(&opt);
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = NULL;
         int r;
-        long n;
         if (!strcmp(a, "-h") || !strcmp(a, "--help")) {
-            if (g_rank == 0) usage(stdout);
+            if (g_rank == 0) usage(stdout, &vo);
             return finish(0);
         } else if (!strcmp(a, "--version")) {
             if (g_rank == 0) printf("kdrender-mpi (libkdrt) %s\n", kdrt_version_string());
@@ -121,8 +102,10 @@ int main(int argc, char **argv)
             json = true;
         } else if (!strcmp(a, "--force")) {
             force = true;
-        } else if (!strcmp(a, "--no-shadows")) {
-            opt.shadows = 0;
+        } else if ((r = view_opts_parse(&vo, &opt, groups, argc, argv, &i, &v, msg)) != 0) {
+            if (r == -1) goto missing;
+            if (r == -2) goto bad;
+            if (r == -3) return finish(EXIT_USAGE);
         } else if (!strcmp(a, "-o") || (r = cli_option_value(argc, argv, &i, "--output", &v)) != 0) {
             if (!strcmp(a, "-o")) {
                 if (i + 1 >= argc) goto missing;
@@ -132,81 +115,9 @@ int main(int argc, char **argv)
         } else if ((r = cli_option_value(argc, argv, &i, "--journal", &v)) != 0) {
             if (r < 0) goto missing;
             journal = v;
-        } else if ((r = cli_option_value(argc, argv, &i, "--size", &v)) != 0) {
-            if (r < 0) goto missing;
-            const char *x = strchr(v, 'x');
-            char wbuf[32];
-            if (!x || (size_t)(x - v) >= sizeof wbuf) goto bad;
-            memcpy(wbuf, v, (size_t)(x - v));
-            wbuf[x - v] = '\0';
-            if (!cli_parse_long(wbuf, 1, 65536, &width) || !cli_parse_long(x + 1, 1, 65536, &height)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--eye", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(v, eye, 3)) goto bad;
-            have_eye = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--look-at", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(v, look, 3)) goto bad;
-            have_look = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--up", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(v, up, 3)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--fov", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_float(v, 0.01f, 179.99f, &fov)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--view", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (strcmp(v, "fit")) goto bad;
-            fit = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--orbit", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(v, orbit, 2)) goto bad;
-            have_orbit = true;
         } else if ((r = cli_option_value(argc, argv, &i, "--frames", &v)) != 0) {
             if (r < 0) goto missing;
             if (!cli_parse_long(v, 1, 100000, &frames)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--area-samples", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_long(v, 1, 4096, &n)) goto bad;
-            opt.area_light_samples = (uint32_t)n;
-        } else if ((r = cli_option_value(argc, argv, &i, "--aa", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!strcmp(v, "off")) opt.aa_mode = KDRT_AA_OFF;
-            else if (!strcmp(v, "adaptive")) opt.aa_mode = KDRT_AA_ADAPTIVE;
-            else if (!strcmp(v, "jitter")) opt.aa_mode = KDRT_AA_JITTER;
-            else if (cli_parse_long(v, 1, 64, &n)) {
-                opt.aa_mode = n == 1 ? KDRT_AA_OFF : KDRT_AA_UNIFORM;
-                opt.aa_grid = (uint32_t)n;
-            } else goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--aa-threshold", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_float(v, 0, 1e6f, &opt.aa_threshold)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--aa-depth", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_long(v, 0, 8, &n)) goto bad;
-            opt.aa_max_depth = (uint32_t)n;
-        } else if ((r = cli_option_value(argc, argv, &i, "--max-depth", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_long(v, 0, 64, &n)) goto bad;
-            opt.max_depth = (uint32_t)n;
-        } else if ((r = cli_option_value(argc, argv, &i, "--ambient", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(v, opt.ambient, 3)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--background", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(v, opt.background, 3)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--threads", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_long(v, 0, 1024, &n)) goto bad;
-            opt.threads = (int32_t)n;
-        } else if ((r = cli_option_value(argc, argv, &i, "--tile", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_long(v, 1, 1024, &n)) goto bad;
-            opt.tile_size = (uint32_t)n;
-        } else if ((r = cli_option_value(argc, argv, &i, "--seed", &v)) != 0) {
-            if (r < 0) goto missing;
-            if (!cli_parse_long(v, 0, 0x7fffffffL, &n)) goto bad;
-            opt.seed = (uint64_t)n;
         } else if ((r = cli_option_value(argc, argv, &i, "--mpi-tile", &v)) != 0) {
             if (r < 0) goto missing;
             if (!cli_parse_long(v, 1, 4096, &mpi_tile)) goto bad;
@@ -217,8 +128,7 @@ int main(int argc, char **argv)
             if (r < 0) goto missing;
             if (!cli_parse_long(v, 1, 64, &prefetch)) goto bad;
         } else if (a[0] == '-' && a[1] != '\0') {
-            SAY("kdrender-mpi: unknown or unsupported option '%s' (see kdrender-mpi --help;"
-                " --light and --material are not supported yet)\n", a);
+            SAY("kdrender-mpi: unknown option '%s' (see kdrender-mpi --help)\n", a);
             return finish(EXIT_USAGE);
         } else if (!input) {
             input = a;
@@ -238,19 +148,18 @@ int main(int argc, char **argv)
         SAY("kdrender-mpi: %s\n", !input ? "no input .kdtree" : "no output image (-o OUTPUT.png)");
         return finish(EXIT_USAGE);
     }
-    if (!ends_with(input, ".kdtree")) {
+    if (!cli_ends_with(input, ".kdtree")) {
         SAY("kdrender-mpi: '%s': the input must be a .kdtree file (make one with kdbuild), which"
             " every rank memory-maps\n", input);
         return finish(EXIT_USAGE);
     }
-    if (!ends_with(output, ".png") && !ends_with(output, ".ppm") && !ends_with(output, ".pfm")) {
+    if (!cli_ends_with(output, ".png") && !cli_ends_with(output, ".ppm") && !cli_ends_with(output, ".pfm")) {
         SAY("kdrender-mpi: output '%s' must end in .png, .ppm or .pfm\n", output);
         return finish(EXIT_USAGE);
     }
-    if (have_eye != have_look && !fit) {
-        SAY("kdrender-mpi: give both --eye and --look-at, or --view fit\n");
-        return finish(EXIT_USAGE);
-    }
+    if (view_opts_check(&vo, msg)) return finish(EXIT_USAGE);
+    const long width = vo.width, height = vo.height;
+    const float fov = vo.fov;
 
     /* Every rank maps the file; a failure anywhere stops everyone with the same code. */
     double t0 = cli_now();
@@ -267,33 +176,20 @@ int main(int argc, char **argv)
     }
     double t_load = cli_now() - t0;
     kdrt_scene *scene = kdrt_tree_scene(tree);
-    kdrt_scene_info si;
-    kdrt_scene_get_info(scene, &si);
 
-    /* Camera, as kdrender sets it up: explicit, or fitted looking from +z and a little above. */
-    int code = 0;
+    /* --material and --light, applied by every rank to its own mapped scene in the same order,
+     * so all ranks (and kdrender with the same flags) render the same scene; the settings hash
+     * below covers the result. A failure is the same on every rank: the flags are the same. */
+    int code = view_opts_apply_scene(&vo, scene, msg);
     kdrt_camera *cam = NULL;
     kdrt_mpi_view *views = NULL;
     uint32_t nframes = frames > 0 ? (uint32_t)frames : 1;
-    if ((!have_eye || fit) && si.triangle_count == 0) {
-        SAY("kdrender-mpi: %s: the scene has no triangles\n", input);
-        code = EXIT_INPUT;
-        goto out;
-    }
-    if (!have_eye) {
-        float c[3], d[3] = {0, 0.35f, 1};
-        for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
-        for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
-        memcpy(look, c, sizeof c);
-    }
-    if (kdrt_camera_create(eye, look, up, fov, (uint32_t)width, (uint32_t)height, &cam) != KDRT_OK ||
-        ((!have_eye || fit) && kdrt_camera_fit_scene(cam, scene) != KDRT_OK) ||
-        (have_orbit && (kdrt_camera_orbit(cam, NULL, KDRT_DIRECTION_RIGHT, orbit[0]) != KDRT_OK ||
-                        kdrt_camera_orbit(cam, NULL, KDRT_DIRECTION_UP, orbit[1]) != KDRT_OK))) {
-        SAY("kdrender-mpi: camera: %s\n", kdrt_last_error());
-        code = EXIT_USAGE;
-        goto out;
-    }
+    if (code != 0) goto out;
+    kdrt_scene_info si;
+    kdrt_scene_get_info(scene, &si);
+
+    /* The start camera, as kdrender sets it up. */
+    if ((code = view_opts_camera(&vo, scene, input, &cam, msg)) != 0) goto out;
     /* The orbit path, computed incrementally exactly as kdrender does (frame k = k successive
      * orbits), on every rank: the same binary gives the same floats, and no camera is sent. */
     views = malloc(nframes * sizeof *views);
@@ -325,6 +221,10 @@ int main(int argc, char **argv)
     for (uint32_t l = 0; l < si.light_count; l++) {
         kdrt_light light;
         if (kdrt_scene_get_light(scene, l, &light) == KDRT_OK) h = kdrt_mpi_hash(h, &light, sizeof light);
+    }
+    for (uint32_t m = 0; m < si.material_count; m++) {
+        kdrt_material mat;
+        if (kdrt_scene_get_material(scene, m, &mat) == KDRT_OK) h = kdrt_mpi_hash(h, &mat, sizeof mat);
     }
     if (kdrt_mpi_check_inputs(MPI_COMM_WORLD, tree, h) != 0) {
         SAY("kdrender-mpi: %s\n", kdrt_mpi_last_error());
