@@ -10,6 +10,7 @@
  * Public header only (plus tools/cli.h). */
 #include "cli.h"
 #include "kdrt.h"
+#include "view_opts.h"
 
 #include <GLFW/glfw3.h>
 
@@ -19,18 +20,17 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <strings.h>
 #include <sys/stat.h>
 #include <time.h>
 
 enum { EXIT_USAGE = 1, EXIT_INPUT = 2, EXIT_OUTPUT = 3, EXIT_OTHER = 5 };
 
-#define MAX_LIGHTS 64
+#define MAX_LIGHTS 64   /* lights added with the l key */
 #define TILT_DEG 5.0f
 #define ORBIT_DEG 10.0f
 #define ZOOM_FACTOR 1.15f
 
-static void usage(FILE *f)
+static void usage(FILE *f, const view_opts *d)
 {
     fprintf(f,
             "usage: kdview INPUT(.obj|.obj.gz|.kdtree) [options]\n"
@@ -38,38 +38,32 @@ static void usage(FILE *f)
             "Interactive progressive ray tracing: a coarse interpolated image at once, refined\n"
             "16 -> 8 -> 4 -> 2 -> 1 while the camera is still.\n"
             "\n"
-            "window and camera (default: --view fit):\n"
-            "  --size WxH               image and window size (default 512x512)\n"
-            "  --eye X,Y,Z --look-at X,Y,Z --up X,Y,Z --fov DEG   as kdrender\n"
-            "  --view fit               fit the scene in view (default)\n"
-            "  --orbit YAW,PITCH        orbit the start camera (degrees)\n"
-            "lights and rendering (as kdrender):\n"
-            "  --light point:X,Y,Z[:R,G,B[:I]] | spot:X,Y,Z:DX,DY,DZ[:DEG[:R,G,B[:I]]]\n"
-            "          | area:X,Y,Z:UX,UY,UZ:VX,VY,VZ[:R,G,B[:I]]   (repeatable)\n"
-            "  --attenuation A,B,C  --area-samples N  --max-depth N  --no-shadows\n"
-            "  --ambient R,G,B  --background R,G,B  --aa off|adaptive  --threads N\n"
-            "  --grid N                 first grid spacing, a power of two (default 32)\n"
-            "  --interpolation bilinear|thesis   (default bilinear)\n"
-            "frames:\n"
-            "  --out-dir DIR            where finished frames are saved (default .)\n"
-            "  --prefix NAME            file names NAME_0001.png, ... (default scene)\n"
-            "  --no-save                do not save frames\n"
-            "scripting (headless use, e.g. under xvfb-run):\n"
-            "  --keys SEQ               press these keys one after another, then quit once the\n"
-            "                           last frame has finished; '.' waits for the current frame\n"
-            "                           to finish, ' ' is ignored, 'q' quits\n"
-            "  --keys-file FILE         read the key sequence from FILE ('-' for stdin)\n"
-            "  --key-delay MS           pause between scripted keys (default 50)\n"
-            "  --print-camera           print the final camera on exit\n"
-            "  -q, --quiet              no per-frame lines on stdout\n"
-            "  -h, --help\n"
-            "\n"
-            "keys: w/s/a/d tilt, z/x zoom in/out, 8/5/4/6 or arrows orbit (mouse drag too),\n"
-            "i adaptive supersampling on/off, o progressive on/off, p next surface preset,\n"
-            "l add a random light, k remove the last added light, g random background,\n"
-            "h help, q or Esc quit.\n"
-            "\n"
-            "exit status: 0 ok, 1 usage error, 2 input error, 3 output error, 5 other failure\n");
+            "window and camera (default: --view fit):\n");
+    view_opts_usage(f, VO_SIZE | VO_CAMERA, d);
+    fputs("lights (repeatable; the scene's own lights are kept) and rendering, as kdrender:\n", f);
+    view_opts_usage(f, VO_LIGHTS | VO_AA_BASIC | VO_SHADING, d);
+    fputs("  --grid N                 first grid spacing, a power of two (default 32)\n"
+          "  --interpolation bilinear|thesis   (default bilinear)\n"
+          "frames:\n"
+          "  --out-dir DIR            where finished frames are saved (default .)\n"
+          "  --prefix NAME            file names NAME_0001.png, ... (default scene)\n"
+          "  --no-save                do not save frames\n"
+          "scripting (headless use, e.g. under xvfb-run):\n"
+          "  --keys SEQ               press these keys one after another, then quit once the\n"
+          "                           last frame has finished; '.' waits for the current frame\n"
+          "                           to finish, ' ' is ignored, 'q' quits\n"
+          "  --keys-file FILE         read the key sequence from FILE ('-' for stdin)\n"
+          "  --key-delay MS           pause between scripted keys (default 50)\n"
+          "  --print-camera           print the final camera on exit\n"
+          "  -q, --quiet              no per-frame lines on stdout\n"
+          "  -h, --help\n"
+          "\n"
+          "keys: w/s/a/d tilt, z/x zoom in/out, 8/5/4/6 or arrows orbit (mouse drag too),\n"
+          "i adaptive supersampling on/off, o progressive on/off, p next surface preset,\n"
+          "l add a random light, k remove the last added light, g random background,\n"
+          "h help, q or Esc quit.\n"
+          "\n"
+          "exit status: 0 ok, 1 usage error, 2 input error, 3 output error, 5 other failure\n", f);
 }
 
 static const char *help_text =
@@ -83,69 +77,6 @@ static const char *help_text =
     "  l / k     add a random light / remove the last added light\n"
     "  g         random background colour\n"
     "  h         this help;  q, Esc: quit\n";
-
-/* ---- argument helpers ---- */
-
-static bool parse_floats(const char *s, float *out, int n)
-{
-    const char *p = s;
-    for (int i = 0; i < n; i++) {
-        char buf[64];
-        const char *end = strchr(p, ',');
-        size_t len = end ? (size_t)(end - p) : strlen(p);
-        if (len == 0 || len >= sizeof buf || (i + 1 < n) != (end != NULL)) return false;
-        memcpy(buf, p, len);
-        buf[len] = '\0';
-        if (!cli_parse_float(buf, -1e30f, 1e30f, &out[i])) return false;
-        p = end ? end + 1 : p + len;
-    }
-    return true;
-}
-
-/* "kind:a:b:..." as kdrender --light. */
-static bool parse_light(const char *spec, kdrt_light *l)
-{
-    char buf[512];
-    if (strlen(spec) >= sizeof buf) return false;
-    strcpy(buf, spec);
-    char *f[8], *save = NULL;
-    int n = 0;
-    for (char *t = strtok_r(buf, ":", &save); t && n < 8; t = strtok_r(NULL, ":", &save)) f[n++] = t;
-    if (n < 2) return false;
-    kdrt_light_init(l);
-    int next;
-    if (!strcmp(f[0], "point")) {
-        l->type = KDRT_LIGHT_POINT;
-        if (!parse_floats(f[1], l->position, 3)) return false;
-        next = 2;
-    } else if (!strcmp(f[0], "spot")) {
-        l->type = KDRT_LIGHT_SPOT;
-        if (n < 3 || !parse_floats(f[1], l->position, 3) || !parse_floats(f[2], l->direction, 3)) return false;
-        next = 3;
-        float deg;
-        if (n > next && cli_parse_float(f[next], 0.01f, 90.0f, &deg) && strchr(f[next], ',') == NULL) {
-            l->cone_angle = deg * 3.14159265f / 180.0f;
-            next++;
-        }
-    } else if (!strcmp(f[0], "area")) {
-        l->type = KDRT_LIGHT_AREA;
-        if (n < 4 || !parse_floats(f[1], l->position, 3) || !parse_floats(f[2], l->edge_u, 3) ||
-            !parse_floats(f[3], l->edge_v, 3))
-            return false;
-        next = 4;
-    } else {
-        return false;
-    }
-    if (n > next && !parse_floats(f[next++], l->color, 3)) return false;
-    if (n > next && !cli_parse_float(f[next++], 0.0f, 1e30f, &l->intensity)) return false;
-    return n == next;
-}
-
-static bool ends_with(const char *s, const char *suffix)
-{
-    size_t a = strlen(s), b = strlen(suffix);
-    return a >= b && !strcasecmp(s + a - b, suffix);
-}
 
 /* ---- state shared with the job's callback ---- */
 
@@ -530,13 +461,12 @@ static char *read_keys_file(const char *path)
 
 int main(int argc, char **argv)
 {
+    const unsigned groups = VO_SIZE | VO_CAMERA | VO_LIGHTS | VO_SHADING | VO_AA_BASIC;
     const char *input = NULL, *keys = NULL, *keys_file = NULL;
-    long width = 512, height = 512, key_delay_ms = 50;
-    float eye[3] = {0, 0, 1}, look[3] = {0, 0, 0}, up[3] = {0, 1, 0}, fov = 45.0f, orbit[2] = {0, 0};
-    bool have_eye = false, have_look = false, fit = false, have_orbit = false, print_camera = false;
-    const char *lights[MAX_LIGHTS];
-    int nlights = 0;
-    float att[3] = {1, 0, 0};
+    long key_delay_ms = 50;
+    bool print_camera = false;
+    view_opts vo;
+    view_opts_init(&vo, "kdview", 512, 512, 16384);
     viewer v;
     memset(&v, 0, sizeof v);
     v.save = true;
@@ -550,63 +480,18 @@ int main(int argc, char **argv)
         int r;
         long n;
         if (!strcmp(a, "-h") || !strcmp(a, "--help")) {
-            usage(stdout);
+            usage(stdout, &vo);
             return 0;
         } else if (!strcmp(a, "-q") || !strcmp(a, "--quiet")) {
             v.quiet = true;
         } else if (!strcmp(a, "--no-save")) {
             v.save = false;
-        } else if (!strcmp(a, "--no-shadows")) {
-            v.opt.render.shadows = 0;
         } else if (!strcmp(a, "--print-camera")) {
             print_camera = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--size", &val)) != 0) {
-            char *xp;
-            if (r < 0) goto missing;
-            width = strtol(val, &xp, 10);
-            if (*xp != 'x' || !cli_parse_long(xp + 1, 1, 16384, &height) || width < 1 || width > 16384) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--eye", &val)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(val, eye, 3)) goto bad;
-            have_eye = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--look-at", &val)) != 0) {
-            if (r < 0) goto missing;
-            if (!parse_floats(val, look, 3)) goto bad;
-            have_look = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--up", &val)) != 0) {
-            if (r < 0 || !parse_floats(val, up, 3)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--fov", &val)) != 0) {
-            if (r < 0 || !cli_parse_float(val, 0.01f, 179.9f, &fov)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--view", &val)) != 0) {
-            if (r < 0 || strcmp(val, "fit")) goto bad;
-            fit = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--orbit", &val)) != 0) {
-            if (r < 0 || !parse_floats(val, orbit, 2)) goto bad;
-            have_orbit = true;
-        } else if ((r = cli_option_value(argc, argv, &i, "--light", &val)) != 0) {
-            kdrt_light l;
-            if (r < 0 || nlights >= MAX_LIGHTS || !parse_light(val, &l)) goto bad;
-            lights[nlights++] = val;
-        } else if ((r = cli_option_value(argc, argv, &i, "--attenuation", &val)) != 0) {
-            if (r < 0 || !parse_floats(val, att, 3)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--area-samples", &val)) != 0) {
-            if (r < 0 || !cli_parse_long(val, 1, 4096, &n)) goto bad;
-            v.opt.render.area_light_samples = (uint32_t)n;
-        } else if ((r = cli_option_value(argc, argv, &i, "--max-depth", &val)) != 0) {
-            if (r < 0 || !cli_parse_long(val, 0, 64, &n)) goto bad;
-            v.opt.render.max_depth = (uint32_t)n;
-        } else if ((r = cli_option_value(argc, argv, &i, "--ambient", &val)) != 0) {
-            if (r < 0 || !parse_floats(val, v.opt.render.ambient, 3)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--background", &val)) != 0) {
-            if (r < 0 || !parse_floats(val, v.opt.render.background, 3)) goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--aa", &val)) != 0) {
-            if (r < 0) goto missing;
-            if (!strcmp(val, "off")) v.opt.render.aa_mode = KDRT_AA_OFF;
-            else if (!strcmp(val, "adaptive")) v.opt.render.aa_mode = KDRT_AA_ADAPTIVE;
-            else goto bad;
-        } else if ((r = cli_option_value(argc, argv, &i, "--threads", &val)) != 0) {
-            if (r < 0 || !cli_parse_long(val, 0, 1024, &n)) goto bad;
-            v.opt.render.threads = (int32_t)n;
+        } else if ((r = view_opts_parse(&vo, &v.opt.render, groups, argc, argv, &i, &val, stderr)) != 0) {
+            if (r == -1) goto missing;
+            if (r == -2) goto bad;
+            if (r == -3) return EXIT_USAGE;
         } else if ((r = cli_option_value(argc, argv, &i, "--grid", &val)) != 0) {
             if (r < 0 || !cli_parse_long(val, 1, 1024, &n) || (n & (n - 1))) goto bad;
             v.opt.grid_spacing = (uint32_t)n;
@@ -648,13 +533,11 @@ int main(int argc, char **argv)
     }
     if (!input) {
         fprintf(stderr, "kdview: no input scene\n");
-        usage(stderr);
+        usage(stderr, &vo);
         return EXIT_USAGE;
     }
-    if (have_eye != have_look && !fit) {
-        fprintf(stderr, "kdview: give both --eye and --look-at, or --view fit\n");
-        return EXIT_USAGE;
-    }
+    if (view_opts_check(&vo, stderr)) return EXIT_USAGE;
+    const long width = vo.width, height = vo.height;
     char *script = NULL;
     if (keys_file) {
         script = read_keys_file(keys_file);
@@ -675,7 +558,7 @@ int main(int argc, char **argv)
 
     /* Scene. */
     kdrt_status s;
-    if (ends_with(input, ".kdtree")) {
+    if (cli_ends_with(input, ".kdtree")) {
         s = kdrt_tree_load(input, &v.tree);
     } else {
         kdrt_scene *scene = NULL;
@@ -695,16 +578,10 @@ int main(int argc, char **argv)
     kdrt_scene_get_info(v.scene, &si);
     memcpy(v.scene_min, si.bounds_min, sizeof v.scene_min);
     memcpy(v.scene_max, si.bounds_max, sizeof v.scene_max);
-    for (int k = 0; k < nlights; k++) {
-        kdrt_light l;
-        parse_light(lights[k], &l);
-        memcpy(l.attenuation, att, sizeof att);
-        if (kdrt_scene_add_light(v.scene, &l, NULL) != KDRT_OK) {
-            fprintf(stderr, "kdview: --light %s: %s\n", lights[k], kdrt_last_error());
-            kdrt_tree_release(v.tree);
-            free(script);
-            return EXIT_USAGE;
-        }
+    if (view_opts_apply_scene(&vo, v.scene, stderr)) {
+        kdrt_tree_release(v.tree);
+        free(script);
+        return EXIT_USAGE;
     }
     kdrt_scene_get_info(v.scene, &si);
     v.base_lights = si.light_count;
@@ -712,31 +589,12 @@ int main(int argc, char **argv)
     v.original_materials = calloc(v.material_count ? v.material_count : 1, sizeof *v.original_materials);
     for (uint32_t m = 0; m < v.material_count; m++) kdrt_scene_get_material(v.scene, m, &v.original_materials[m]);
 
-    /* Camera: explicit, or fitted looking from +z and a little above (as kdrender). */
-    if (!have_eye || fit) {
-        if (si.triangle_count == 0) {
-            fprintf(stderr, "kdview: %s: the scene has no triangles\n", input);
-            kdrt_tree_release(v.tree);
-            free(script);
-            return EXIT_INPUT;
-        }
-        if (!have_eye) {
-            float c[3], d[3] = {0, 0.35f, 1};
-            for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
-            for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
-            memcpy(look, c, sizeof c);
-        }
-    }
-    if (kdrt_camera_create(eye, look, up, fov, (uint32_t)width, (uint32_t)height, &v.camera) != KDRT_OK ||
-        ((!have_eye || fit) && kdrt_camera_fit_scene(v.camera, v.scene) != KDRT_OK)) {
-        fprintf(stderr, "kdview: camera: %s\n", kdrt_last_error());
+    /* The start camera, as kdrender's. */
+    int code = view_opts_camera(&vo, v.scene, input, &v.camera, stderr);
+    if (code) {
         kdrt_tree_release(v.tree);
         free(script);
-        return EXIT_USAGE;
-    }
-    if (have_orbit) {
-        kdrt_camera_orbit(v.camera, NULL, orbit[0] >= 0 ? KDRT_DIRECTION_RIGHT : KDRT_DIRECTION_LEFT, fabsf(orbit[0]));
-        kdrt_camera_orbit(v.camera, NULL, orbit[1] >= 0 ? KDRT_DIRECTION_UP : KDRT_DIRECTION_DOWN, fabsf(orbit[1]));
+        return code;
     }
 
     /* Window. */
