@@ -133,3 +133,34 @@ void cli_json_string(FILE *f, const char *s)
     }
     fputc('"', f);
 }
+
+int cli_option_value2(int argc, char **argv, int *i, const char *short_name, const char *name,
+                      const char **value)
+{
+    if (strcmp(argv[*i], short_name) != 0) return cli_option_value(argc, argv, i, name, value);
+    if (*i + 1 >= argc) return -1;
+    *value = argv[++*i];
+    return 1;
+}
+
+bool cli_input_argument(FILE *err, const char *prog, const char *a, const char **input)
+{
+    if (a[0] == '-' && a[1] != '\0') {
+        if (err) fprintf(err, "%s: unknown option '%s' (see %s --help)\n", prog, a, prog);
+        return false;
+    }
+    if (*input) {
+        if (err) fprintf(err, "%s: more than one input ('%s' and '%s')\n", prog, *input, a);
+        return false;
+    }
+    *input = a;
+    return true;
+}
+
+int cli_option_error(FILE *err, const char *prog, const char *a, const char *value, bool missing)
+{
+    if (!err) return 1;
+    if (missing) fprintf(err, "%s: option '%s' needs a value\n", prog, a);
+    else fprintf(err, "%s: bad value '%s' for %s (see %s --help)\n", prog, value ? value : "", a, prog);
+    return 1;
+}

@@ -30,6 +30,18 @@ double cli_now(void);
  * option is given without its value. */
 int cli_option_value(int argc, char **argv, int *i, const char *name, const char **value);
 
+/* cli_option_value, also taking the short form `short_name VALUE` (e.g. "-o" FILE). */
+int cli_option_value2(int argc, char **argv, int *i, const char *short_name, const char *name,
+                      const char **value);
+
+/* Argument a is not a known option: take it as the one input (*input, true), or report an unknown
+ * option or a second input on err (NULL: silently) and return false (a usage error). */
+bool cli_input_argument(FILE *err, const char *prog, const char *a, const char **input);
+
+/* Report option a's missing value (missing) or bad value on err (NULL: silently); returns 1, the
+ * tools' usage exit code. */
+int cli_option_error(FILE *err, const char *prog, const char *a, const char *value, bool missing);
+
 /* A one-line progress bar on stderr, drawn only when stderr is a terminal and not quiet.
  * Updates are rate-limited (about 10 per second) and may come from any one thread at a time. */
 typedef struct cli_progress {

@@ -125,11 +125,8 @@ int main(int argc, char **argv)
             quiet = true;
         } else if (!strcmp(a, "--json")) {
             json = true;
-        } else if (!strcmp(a, "-o") || (r = cli_option_value(argc, argv, &i, "--output", &v)) != 0) {
-            if (!strcmp(a, "-o")) {
-                if (i + 1 >= argc) goto missing;
-                v = argv[++i];
-            } else if (r < 0) goto missing;
+        } else if ((r = cli_option_value2(argc, argv, &i, "-o", "--output", &v)) != 0) {
+            if (r < 0) goto missing;
             output = v;
         } else if ((r = cli_option_value(argc, argv, &i, "--info", &v)) != 0) {
             if (r < 0) goto missing;
@@ -158,22 +155,14 @@ int main(int argc, char **argv)
             if (r < 0) goto missing;
             if (!cli_parse_long(v, 0, 1000000, &n)) goto bad;
             opt.min_leaf_size = (uint32_t)n;
-        } else if (a[0] == '-' && a[1] != '\0') {
-            fprintf(stderr, "kdbuild: unknown option '%s' (see kdbuild --help)\n", a);
-            return EXIT_USAGE;
-        } else if (!input) {
-            input = a;
-        } else {
-            fprintf(stderr, "kdbuild: more than one input ('%s' and '%s')\n", input, a);
+        } else if (!cli_input_argument(stderr, "kdbuild", a, &input)) {
             return EXIT_USAGE;
         }
         continue;
     missing:
-        fprintf(stderr, "kdbuild: option '%s' needs a value\n", a);
-        return EXIT_USAGE;
+        return cli_option_error(stderr, "kdbuild", a, v, true);
     bad:
-        fprintf(stderr, "kdbuild: bad value '%s' for %s (see kdbuild --help)\n", v, a);
-        return EXIT_USAGE;
+        return cli_option_error(stderr, "kdbuild", a, v, false);
     }
     if ((info != NULL) + (verify != NULL) + (input != NULL) != 1) {
         fprintf(stderr, "kdbuild: give exactly one of INPUT.obj, --info FILE or --verify FILE\n");

@@ -160,31 +160,20 @@ int main(int argc, char **argv)
             if (r == -1) goto missing;
             if (r == -2) goto bad;
             if (r == -3) return EXIT_USAGE;
-        } else if (!strcmp(a, "-o") || (r = cli_option_value(argc, argv, &i, "--output", &v)) != 0) {
-            if (!strcmp(a, "-o")) {
-                if (i + 1 >= argc) goto missing;
-                v = argv[++i];
-            } else if (r < 0) goto missing;
+        } else if ((r = cli_option_value2(argc, argv, &i, "-o", "--output", &v)) != 0) {
+            if (r < 0) goto missing;
             output = v;
         } else if ((r = cli_option_value(argc, argv, &i, "--frames", &v)) != 0) {
             if (r < 0) goto missing;
             if (!cli_parse_long(v, 1, 100000, &frames)) goto bad;
-        } else if (a[0] == '-' && a[1] != '\0') {
-            fprintf(stderr, "kdrender: unknown option '%s' (see kdrender --help)\n", a);
-            return EXIT_USAGE;
-        } else if (!input) {
-            input = a;
-        } else {
-            fprintf(stderr, "kdrender: more than one input ('%s' and '%s')\n", input, a);
+        } else if (!cli_input_argument(stderr, "kdrender", a, &input)) {
             return EXIT_USAGE;
         }
         continue;
     missing:
-        fprintf(stderr, "kdrender: option '%s' needs a value\n", a);
-        return EXIT_USAGE;
+        return cli_option_error(stderr, "kdrender", a, v, true);
     bad:
-        fprintf(stderr, "kdrender: bad value '%s' for %s (see kdrender --help)\n", v, a);
-        return EXIT_USAGE;
+        return cli_option_error(stderr, "kdrender", a, v, false);
     }
     if (!input) {
         fprintf(stderr, "kdrender: no input scene\n");

@@ -514,22 +514,14 @@ int main(int argc, char **argv)
             keys_file = val;
         } else if ((r = cli_option_value(argc, argv, &i, "--key-delay", &val)) != 0) {
             if (r < 0 || !cli_parse_long(val, 0, 60000, &key_delay_ms)) goto bad;
-        } else if (a[0] == '-' && a[1]) {
-            fprintf(stderr, "kdview: unknown option '%s' (see kdview --help)\n", a);
-            return EXIT_USAGE;
-        } else if (!input) {
-            input = a;
-        } else {
-            fprintf(stderr, "kdview: more than one input ('%s' and '%s')\n", input, a);
+        } else if (!cli_input_argument(stderr, "kdview", a, &input)) {
             return EXIT_USAGE;
         }
         continue;
     missing:
-        fprintf(stderr, "kdview: option '%s' needs a value\n", a);
-        return EXIT_USAGE;
+        return cli_option_error(stderr, "kdview", a, val, true);
     bad:
-        fprintf(stderr, "kdview: bad value '%s' for %s (see kdview --help)\n", val ? val : "", a);
-        return EXIT_USAGE;
+        return cli_option_error(stderr, "kdview", a, val, false);
     }
     if (!input) {
         fprintf(stderr, "kdview: no input scene\n");

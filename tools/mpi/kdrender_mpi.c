@@ -106,11 +106,8 @@ int main(int argc, char **argv)
             if (r == -1) goto missing;
             if (r == -2) goto bad;
             if (r == -3) return finish(EXIT_USAGE);
-        } else if (!strcmp(a, "-o") || (r = cli_option_value(argc, argv, &i, "--output", &v)) != 0) {
-            if (!strcmp(a, "-o")) {
-                if (i + 1 >= argc) goto missing;
-                v = argv[++i];
-            } else if (r < 0) goto missing;
+        } else if ((r = cli_option_value2(argc, argv, &i, "-o", "--output", &v)) != 0) {
+            if (r < 0) goto missing;
             output = v;
         } else if ((r = cli_option_value(argc, argv, &i, "--journal", &v)) != 0) {
             if (r < 0) goto missing;
@@ -127,22 +124,14 @@ int main(int argc, char **argv)
         } else if ((r = cli_option_value(argc, argv, &i, "--prefetch", &v)) != 0) {
             if (r < 0) goto missing;
             if (!cli_parse_long(v, 1, 64, &prefetch)) goto bad;
-        } else if (a[0] == '-' && a[1] != '\0') {
-            SAY("kdrender-mpi: unknown option '%s' (see kdrender-mpi --help)\n", a);
-            return finish(EXIT_USAGE);
-        } else if (!input) {
-            input = a;
-        } else {
-            SAY("kdrender-mpi: more than one input ('%s' and '%s')\n", input, a);
+        } else if (!cli_input_argument(msg, "kdrender-mpi", a, &input)) {
             return finish(EXIT_USAGE);
         }
         continue;
     missing:
-        SAY("kdrender-mpi: option '%s' needs a value\n", a);
-        return finish(EXIT_USAGE);
+        return finish(cli_option_error(msg, "kdrender-mpi", a, v, true));
     bad:
-        SAY("kdrender-mpi: bad value '%s' for %s (see kdrender-mpi --help)\n", v, a);
-        return finish(EXIT_USAGE);
+        return finish(cli_option_error(msg, "kdrender-mpi", a, v, false));
     }
     if (!input || !output) {
         SAY("kdrender-mpi: %s\n", !input ? "no input .kdtree" : "no output image (-o OUTPUT.png)");
