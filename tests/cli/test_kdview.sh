@@ -9,6 +9,11 @@ command -v xvfb-run >/dev/null 2>&1 || { echo "SKIP: xvfb-run not installed"; ex
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 failures=0 checks=0
+# Under AddressSanitizer (make sanitize) LeakSanitizer reports ~112 bytes allocated by Mesa's GL
+# driver, which glfwTerminate() has unloaded by exit ("<unknown module>", so no suppression can
+# name it). Leak checking is left off for kdview's process only; ASan's memory-error checks stay
+# on, and the library's own allocations are leak-checked by every other test.
+case "${ASAN_OPTIONS:-}" in *detect_leaks=1*) export ASAN_OPTIONS="$ASAN_OPTIONS:detect_leaks=0" ;; esac
 xrun() { timeout 120 xvfb-run -a -s "-screen 0 640x480x24" "$@"; }
 check() {  # check CONDITION-EXIT-CODE DESCRIPTION
     checks=$((checks + 1))
