@@ -12,6 +12,11 @@ MPI_TOOL=$1 KDRENDER=$2 KDBUILD=$3 DEMO=$4 PYEXAMPLE=$5 LIBKDRT=$6
 command -v mpirun >/dev/null 2>&1 || { echo "SKIP: mpirun not found (apt-get install openmpi-bin)"; exit 77; }
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1
 MPIRUN="mpirun --oversubscribe -np 3"
+# Under AddressSanitizer (make sanitize), Open MPI's own allocations still held at MPI_Finalize
+# (hundreds of them, in libmpi and its dlopened components) would fail every rank's leak check;
+# leak checking is off for this suite, ASan's memory-error checks stay on. The library's own
+# allocations are leak-checked by the unit and cli suites.
+case "${ASAN_OPTIONS:-}" in *detect_leaks=1*) export ASAN_OPTIONS="$ASAN_OPTIONS:detect_leaks=0" ;; esac
 
 T=$(mktemp -d "${TMPDIR:-/tmp}/kdrt-mpi.XXXXXX") || exit 1
 trap 'rm -rf "$T"' EXIT
