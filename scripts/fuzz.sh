@@ -11,8 +11,8 @@
 #                                   kept between runs), log build-fuzz/long-TARGET.log
 #
 # Rates (2 shared cores, load average 5-6, ASan+UBSan, -max_len=16384), before -> after the
-# 4 KiB read chunk and the coverage-free builder/renderer: obj ~1900 -> 3000-4400 exec/s, mtl
-# ~1800 -> 5000-5700, kdtree ~16000 -> 9400-10200 (unchanged target; the lower figure is the
+# 4 KiB read chunk and the coverage-free builder/renderer: obj ~1900 -> 2200-4400 exec/s, mtl
+# ~1800 -> 4500-7400, kdtree ~16000 -> 9400-10200 (unchanged target; the lower figure is the
 # loaded machine). See docs/bad-input.md for the long-run figures.
 #
 # Environment: FUZZ_TIME (seconds per target, default 60), FUZZ_TARGETS (default
