@@ -21,15 +21,19 @@ demo: all
 test: all
 	meson test -C $(BUILD) --print-errorlogs
 
-# AddressSanitizer + UndefinedBehaviorSanitizer over the unit, cli and mpi suites. The slow suite
-# is left out for time, the Python suite because ctypes cannot load an ASan build without preloading
-# libasan. verify_asan_link_order=0 lets the disk-full test preload its ENOSPC shim.
+# AddressSanitizer + UndefinedBehaviorSanitizer over the unit, cli and mpi suites (the slow suite
+# is left out for time), then the Python suite with libasan preloaded into the interpreter (leak
+# checking off there: CPython's own allocations). verify_asan_link_order=0 lets the disk-full test
+# preload its ENOSPC shim.
 sanitize:
 	@scripts/install-deps.sh
 	[ -f build-asan/build.ninja ] || meson setup build-asan -Dbuildtype=debug -Db_sanitize=address,undefined -Db_lundef=false
 	ninja -C build-asan
 	ASAN_OPTIONS=detect_leaks=1:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
 		meson test -C build-asan --print-errorlogs --no-suite slow --no-suite python --timeout-multiplier 4
+	LD_PRELOAD="$$(cc -print-file-name=libasan.so) $$(cc -print-file-name=libubsan.so)" \
+		ASAN_OPTIONS=detect_leaks=0:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+		meson test -C build-asan --print-errorlogs --suite python --timeout-multiplier 4
 
 # ThreadSanitizer over the threaded tests (see docs/bad-input.md for the OpenMP caveat).
 tsan:

@@ -20,6 +20,10 @@ pytestmark = pytest.mark.skipif(not os.path.exists("/proc/self/statm"),
 
 
 def growth(cycle, warmup=200, count=3000):
+    # AddressSanitizer (make sanitize preloads libasan for this suite) keeps freed memory in its
+    # quarantine, so RSS grows whatever the code does; there LeakSanitizer checks the C suites.
+    if "libasan" in os.environ.get("LD_PRELOAD", ""):
+        pytest.skip("RSS growth is not measurable under AddressSanitizer's quarantine")
     for _ in range(warmup):
         cycle()
     gc.collect()
