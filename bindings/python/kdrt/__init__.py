@@ -308,6 +308,29 @@ def _mesh_array(value, what, columns, dtype):
 # ------------------------------------------------------------------------------------------
 # Scene
 # ------------------------------------------------------------------------------------------
+class _Closable:
+    """Shared lifetime protocol of the handle classes: `closed`, `with` and release on garbage
+    collection. Subclasses set self._handle and define close()."""
+
+    _handle = None
+
+    @property
+    def closed(self):
+        return not self._handle
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
 class _SceneRef:
     """One extra reference to a C scene, dropped when the last array borrowing from it dies."""
 
@@ -332,7 +355,7 @@ def _borrowed_array(address, count, ctype, dtype, shape, keep):
     return a
 
 
-class Scene:
+class Scene(_Closable):
     """A triangle scene with materials and lights (kdrt_scene). Create one with Scene.load(),
     Scene.create() or Scene.from_arrays()."""
 
@@ -416,28 +439,12 @@ class Scene:
             raise _closed("scene")
         return self._handle
 
-    @property
-    def closed(self):
-        return not self._handle
-
     def close(self):
         """Drop this object's reference (trees built from it and borrowed arrays keep the C
         scene alive). Safe to call twice."""
         h, self._handle = self._handle, None
         if h:
             _C.kdrt_scene_release(h)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:
-            pass
 
     def share(self):
         """Another Scene object owning its own reference to the same C scene (kdrt_scene_retain):
@@ -666,7 +673,7 @@ def _ray(origin, direction, tnear, tfar):
     return r
 
 
-class Tree:
+class Tree(_Closable):
     """An SAH kD-tree over a scene's triangles (kdrt_tree). Tree.build() or Tree.load()."""
 
     def __init__(self, _handle):
@@ -731,28 +738,12 @@ class Tree:
             raise _closed("tree")
         return self._handle
 
-    @property
-    def closed(self):
-        return not self._handle
-
     def close(self):
         """Drop this object's reference to the tree (and, with it, the tree's to its scene)."""
         h, self._handle = self._handle, None
         self._scene = None  # a Scene handed out by .scene holds its own reference
         if h:
             _C.kdrt_tree_release(h)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:
-            pass
 
     def share(self):
         """Another Tree object owning its own reference to the same C tree (kdrt_tree_retain),
@@ -863,7 +854,7 @@ def _direction(d):
     return int(d)
 
 
-class Camera:
+class Camera(_Closable):
     """A pinhole camera (kdrt_camera): Camera(eye, look_at, up=(0, 1, 0), fov=45, width=640,
     height=480); fov is vertical, in degrees."""
 
@@ -882,26 +873,10 @@ class Camera:
             raise _closed("camera")
         return self._handle
 
-    @property
-    def closed(self):
-        return not self._handle
-
     def close(self):
         h, self._handle = self._handle, None
         if h:
             _C.kdrt_camera_release(h)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:
-            pass
 
     def share(self):
         """Another Camera object owning a reference to the same C camera (kdrt_camera_retain):
@@ -1284,7 +1259,7 @@ def _close_live_jobs():
             pass
 
 
-class Job:
+class Job(_Closable):
     """A progressive render job (kdrt_job): renders camera's image of tree's scene on its own
     worker threads, coarse grid first (every grid_spacing-th pixel traced, the rest
     interpolated), then finer levels down to every pixel; the last image of a frame is
@@ -1342,10 +1317,6 @@ class Job:
             raise _closed("job")
         return self._handle
 
-    @property
-    def closed(self):
-        return not self._handle
-
     def _refuse_in_callback(self, what):
         if self._inside[0] is not None and self._inside[0] == threading.get_ident():
             raise InvalidStateError(_lib.ERR_INVALID_STATE,
@@ -1362,12 +1333,6 @@ class Job:
             self._handle = None
         self._cfunc = None
         _LIVE_JOBS.discard(self)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     def __del__(self):
         try:
