@@ -1019,18 +1019,30 @@ static kdrt_status make_tree(const kdrt__file_view *v, kdrt__file_map *map, cons
     return KDRT_OK;
 }
 
+/* What kdrt_tree_load and kdrt_tree_verify_file share: the host check, the mapping and every
+ * check of the spec. *map is NULL when nothing was mapped; otherwise the caller releases it. */
+static kdrt_status map_and_check(const char *path, kdrt__file_map **map, kdrt__file_view *view)
+{
+    *map = NULL;
+    kdrt_status st = host_check();
+    if (st) return st;
+    kdrt__clear_error();
+    if ((st = map_file(path, map))) {
+        *map = NULL;
+        return st;
+    }
+    return kdrt__file_check((*map)->addr, (*map)->size, path, view);
+}
+
 kdrt_status kdrt_tree_load(const char *path, kdrt_tree **out)
 {
     if (out) *out = NULL;
     if (!out) return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "kdrt_tree_load: out is NULL");
     if (!path) return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "kdrt_tree_load: path is NULL");
-    kdrt_status st = host_check();
-    if (st) return st;
-    kdrt__clear_error();
     kdrt__file_map *map;
-    if ((st = map_file(path, &map))) return st;
     kdrt__file_view view;
-    st = kdrt__file_check(map->addr, map->size, path, &view);
+    kdrt_status st = map_and_check(path, &map, &view);
+    if (!map) return st;
     if (!st) st = make_tree(&view, map, path, out);
     map_release(map); /* the tree and scene hold their own references */
     return st;
@@ -1039,14 +1051,10 @@ kdrt_status kdrt_tree_load(const char *path, kdrt_tree **out)
 kdrt_status kdrt_tree_verify_file(const char *path)
 {
     if (!path) return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "kdrt_tree_verify_file: path is NULL");
-    kdrt_status st = host_check();
-    if (st) return st;
-    kdrt__clear_error();
     kdrt__file_map *map;
-    if ((st = map_file(path, &map))) return st;
     kdrt__file_view view;
-    st = kdrt__file_check(map->addr, map->size, path, &view);
-    map_release(map);
+    kdrt_status st = map_and_check(path, &map, &view);
+    if (map) map_release(map);
     return st;
 }
 
