@@ -836,19 +836,26 @@ static void pnode_free(pnode *p)
     free(p);
 }
 
-/* Build the subtree of L (whose owned block this call frees) into *out. */
-static kdrt_status build_task(ctx *c, lists *L, const box *b, uint32_t depth, double share, pnode **out)
+/* Build the subtree of L (whose owned block this call frees) into *out. The left child runs as
+ * a task that nobody waits for: in libgomp a thread blocked in a taskwait only runs its own
+ * child tasks, so when the other thread took the left child, the waiting one slept while whole
+ * subtrees were built on the other (measured on dragon-1600k: the second thread asleep for most
+ * of the build, 1.1 cores used). The threads now only meet at the region's closing barrier,
+ * where any queued task can run; subtree_sizes() sums the block sizes afterwards. Errors go to
+ * c->failure, cancellation to c->cancelled. */
+static void build_task(ctx *c, lists *L, const box *b, uint32_t depth, double share, pnode **out)
 {
     *out = NULL;
     pnode *p = calloc(1, sizeof *p);
     if (!p) {
         free(L->owned);
-        return set_failure(c, kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory"));
+        set_failure(c, kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory"));
+        return;
     }
     *out = p;
     if (stopped(c)) {
         free(L->owned);
-        return KDRT_ERR_CANCELLED;
+        return;
     }
     scratch *s = my_scratch(c);
     split sp;
@@ -861,34 +868,40 @@ static kdrt_status build_task(ctx *c, lists *L, const box *b, uint32_t depth, do
         kdrt_status st = build_serial(c, s, &p->seg, L, b, depth, share, &pending, &p->seg.root);
         progress_flush(c, &pending);
         free(L->owned);
-        if (st != KDRT_OK) return st == KDRT_ERR_CANCELLED ? st : set_failure(c, st);
+        if (st != KDRT_OK && st != KDRT_ERR_CANCELLED) set_failure(c, st);
         p->block_nodes = p->seg.node_count;
         p->refs = p->seg.ref_count;
-        return KDRT_OK;
+        return;
     }
     lists l, r;
     box bl, br;
     kdrt_status st = split_node(c, s, L, b, &sp, false, &l, &r, &bl, &br);
     if (l.owned != L->owned && r.owned != L->owned) free(L->owned);
-    if (st != KDRT_OK) return set_failure(c, st);
+    if (st != KDRT_OK) {
+        set_failure(c, st);
+        return;
+    }
     p->inner = true;
     p->axis = sp.axis;
     p->split = key_float(sp.key);
     const double sl = child_share(share, &l, &r);
-    kdrt_status st_l = KDRT_OK, st_r;
 #ifdef _OPENMP
-#  pragma omp task default(none) shared(st_l) firstprivate(c, p, l, bl, depth, sl)
+#  pragma omp task default(none) firstprivate(c, p, l, bl, depth, sl)
 #endif
-    st_l = build_task(c, &l, &bl, depth + 1, sl, &p->child[0]);
-    st_r = build_task(c, &r, &br, depth + 1, share - sl, &p->child[1]);
-#ifdef _OPENMP
-#  pragma omp taskwait
-#endif
-    if (st_l != KDRT_OK) return st_l;
-    if (st_r != KDRT_OK) return st_r;
+    build_task(c, &l, &bl, depth + 1, sl, &p->child[0]);
+    build_task(c, &r, &br, depth + 1, share - sl, &p->child[1]);
+}
+
+/* Block sizes of the inner pnodes, once every task has finished. False when a child is missing
+ * (only after a failure). */
+static bool subtree_sizes(pnode *p)
+{
+    if (!p) return false;
+    if (!p->inner) return true;
+    if (!subtree_sizes(p->child[0]) || !subtree_sizes(p->child[1])) return false;
     p->block_nodes = 2 + p->child[0]->block_nodes + p->child[1]->block_nodes;
     p->refs = p->child[0]->refs + p->child[1]->refs;
-    return KDRT_OK;
+    return true;
 }
 
 /* Place a subtree: its root at nodes[slot], its descendant block at nodes[block..], its
@@ -1172,10 +1185,10 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     if (st != KDRT_OK) goto done;
 
     /* the triangle records only need the scene: make them while the top levels run */
-    kdrt_status st_top = KDRT_OK, st_tris = KDRT_OK;
+    kdrt_status st_tris = KDRT_OK;
     kdrt__tri *tri_data = NULL;
 #ifdef _OPENMP
-#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top, st_top, st_tris, tri_data, scene)
+#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top, st_tris, tri_data, scene)
 #  pragma omp single
 #endif
     {
@@ -1183,7 +1196,7 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
 #  pragma omp task default(none) shared(st_tris, tri_data, scene)
 #endif
         st_tris = kdrt__tris_build(scene, &tri_data);
-        st_top = build_task(&c, &L, &root, 0, 1.0, &top);
+        build_task(&c, &L, &root, 0, 1.0, &top);
     }
     tree->tris = tri_data;
     if (st_tris != KDRT_OK) {
@@ -1195,9 +1208,10 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     if (c.failure)
         st = kdrt__fail((kdrt_status)c.failure, "kd-tree build failed: %s",
                         kdrt_status_string((kdrt_status)c.failure));
-    else if (c.cancelled || st_top == KDRT_ERR_CANCELLED)
+    else if (c.cancelled)
         st = kdrt__fail(KDRT_ERR_CANCELLED, "kd-tree build cancelled by the progress callback");
-    else st = st_top;
+    else if (!subtree_sizes(top))
+        st = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory");
     if (st != KDRT_OK) goto done;
 
     /* layout */
