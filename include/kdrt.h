@@ -874,8 +874,10 @@ KDRT_API kdrt_status kdrt_job_start(kdrt_tree *tree, const kdrt_camera *camera,
 /** Start a new frame: cancels the current frame, waits until its work has stopped (one pixel's
  *  time per thread), and starts again with a copy of camera and options (either may be NULL to
  *  keep the previous one; the image size may change, the thread count stays the one given to
- *  kdrt_job_start()). Scene lights and materials are read again. Errors: KDRT_ERR_INVALID_ARGUMENT (then the job stays idle), KDRT_ERR_INVALID_STATE
- *  (called from the job's callback), KDRT_ERR_OUT_OF_MEMORY. @since 0.1 */
+ *  kdrt_job_start()). Scene lights and materials are read again. Errors:
+ *  KDRT_ERR_INVALID_ARGUMENT (NULL job, invalid options: nothing changes, a running frame goes
+ *  on), KDRT_ERR_INVALID_STATE (called from the job's callback), KDRT_ERR_OUT_OF_MEMORY (the
+ *  old frame is stopped and the job stays idle). @since 0.1 */
 KDRT_API kdrt_status kdrt_job_restart(kdrt_job *job, const kdrt_camera *camera,
                                       const kdrt_job_options *options);
 
@@ -890,9 +892,11 @@ KDRT_API void kdrt_job_cancel(kdrt_job *job);
 KDRT_API kdrt_status kdrt_job_wait(kdrt_job *job);
 
 /** Copy the most recently reported image (width*height*3 floats into rgb_out, caller owned) and
- *  its size (either pointer may be NULL). Allowed while the job is idle and from the callback.
- *  Errors: KDRT_ERR_INVALID_ARGUMENT, KDRT_ERR_INVALID_STATE (running and not called from the
- *  callback, or no image reported yet). @since 0.1 */
+ *  its size (width and height may be NULL). With rgb_out NULL only the size is returned, so a
+ *  caller can size its buffer first. Allowed while the job is idle and from the callback.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL job; rgb_out, width and height all NULL),
+ *  KDRT_ERR_INVALID_STATE (running and not called from the callback, or no image reported
+ *  yet). @since 0.1 */
 KDRT_API kdrt_status kdrt_job_copy_image(const kdrt_job *job, float *rgb_out, uint32_t *width,
                                          uint32_t *height);
 

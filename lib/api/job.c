@@ -568,10 +568,15 @@ static bool readable(const kdrt_job *job)
 
 kdrt_status kdrt_job_copy_image(const kdrt_job *job, float *rgb_out, uint32_t *width, uint32_t *height)
 {
-    CHECK_ARG(job && rgb_out, "kdrt_job_copy_image: %s is NULL", !job ? "job" : "rgb_out");
+    CHECK_ARG(job, "kdrt_job_copy_image: job is NULL");
+    CHECK_ARG(rgb_out || width || height, "kdrt_job_copy_image: rgb_out, width and height are all NULL");
     if (!readable(job))
         return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: the job is running");
-    if (in_callback == job) {
+    if (!rgb_out) {
+        /* the size query: the size of the image a copy would return */
+        if (in_callback != job && !job->have_image)
+            return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: no image reported yet");
+    } else if (in_callback == job) {
         memcpy(rgb_out, job->report.rgb, (size_t)job->frame.w * job->frame.h * 3 * sizeof(float));
     } else if (!job->have_image) {
         return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: no image reported yet");

@@ -1001,9 +1001,21 @@ static void test_null_everywhere(void **state)
     assert_int_equal(kdrt_job_wait(job), KDRT_OK);
     INVALID(kdrt_job_get_stats, job, NULL);
     INVALID(kdrt_job_copy_image, job, NULL, NULL, NULL);
-    uint32_t w = 0;
+    uint32_t w = 0, h = 0;
     assert_int_equal(kdrt_job_copy_image(job, rgb, &w, NULL), KDRT_OK);
     assert_int_equal(w, 4);
+    /* rgb_out NULL: the size only */
+    w = 0;
+    assert_int_equal(kdrt_job_copy_image(job, NULL, &w, &h), KDRT_OK);
+    assert_int_equal(w, 4);
+    assert_true(h > 0);
+    /* invalid options on restart: rejected, and the job keeps its finished frame and image */
+    kdrt_job_options bad;
+    kdrt_job_options_init(&bad);
+    bad.grid_spacing = 3;
+    INVALID(kdrt_job_restart, job, cam, &bad);
+    assert_int_equal(kdrt_job_wait(job), KDRT_OK);
+    assert_int_equal(kdrt_job_copy_image(job, rgb, NULL, NULL), KDRT_OK);
     /* restart with NULL camera and options keeps the previous ones */
     assert_int_equal(kdrt_job_restart(job, NULL, NULL), KDRT_OK);
     assert_int_equal(kdrt_job_wait(job), KDRT_OK);

@@ -1427,14 +1427,15 @@ class Job(_Closable):
         """A copy of the most recently reported image of the current frame, (height, width, 3)
         float32. Allowed when the job is idle (after wait()) and from the callback; raises
         InvalidStateError while it runs or before its first report."""
-        w, h = self._size
-        img = np.empty((h, w, 3), np.float32)
         cw, ch = ctypes.c_uint32(), ctypes.c_uint32()
+        _check(_C.kdrt_job_copy_image(self._h, None, ctypes.byref(cw), ctypes.byref(ch)))
+        w, h = cw.value, ch.value
+        img = np.empty((h, w, 3), np.float32)
         _check(_C.kdrt_job_copy_image(self._h, img.ctypes.data, ctypes.byref(cw),
                                       ctypes.byref(ch)))
-        if (cw.value, ch.value) != (w, h):  # the size bookkeeping above is wrong: a bug here
-            raise InternalError(_lib.ERR_INTERNAL, "Job.image: the job's image is %dx%d, "
-                                "expected %dx%d" % (cw.value, ch.value, w, h))
+        if (cw.value, ch.value) != (w, h):  # the size cannot change while the job is readable
+            raise InternalError(_lib.ERR_INTERNAL, "Job.image: the job's image changed from "
+                                "%dx%d to %dx%d" % (w, h, cw.value, ch.value))
         return img
 
     @property
