@@ -665,14 +665,17 @@ static kdrt_status split_node(ctx *c, scratch *s, const lists *in, const box *b,
         const event *e = in->ev[a];
         const uint32_t n = in->n[a];
         if (a != k) {
-            /* both sides get every event; only the right one advances (no unpredictable branch) */
+            /* both sides get every event; only the right one advances (no unpredictable branch).
+             * Here cl is 0 (straddler), 1 or 2, never 3; the bit arithmetic keeps gcc from
+             * turning `wl += cl == 1` back into a branch (it did: 20% of split_node's samples
+             * on dragon-1600k sat on that mispredicted jump). */
             for (uint32_t i = 0; i < n; i++) {
                 const event x = e[i];
-                const uint8_t cl = cls[ev_tri(x)];
+                const uint32_t cl = cls[ev_tri(x)];
                 *wl = x;
                 *wr = x;
-                wl += cl == 1;
-                wr += cl == 2;
+                wl += cl & 1u;
+                wr += cl >> 1;
             }
         } else {
             for (uint32_t i = 0; i < n; i++) {
