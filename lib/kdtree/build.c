@@ -678,14 +678,20 @@ static kdrt_status split_node(ctx *c, scratch *s, const lists *in, const box *b,
                 wr += cl >> 1;
             }
         } else {
+            /* branch-free too: start and end events alternate unpredictably (strad has room
+             * for one more than the straddlers) */
+            uint32_t *strad = s->strad;
             for (uint32_t i = 0; i < n; i++) {
                 const event x = e[i];
                 const uint32_t t = ev_tri(x);
-                const uint8_t cl = cls[t];
-                if (cl == 1) *wl++ = x;
-                else if (cl == 2) *wr++ = x;
-                else if (ev_type(x) == EV_START) s->strad[n_found++] = t;
-                if (ev_type(x) != EV_START) cls[t] = 0;
+                const uint32_t cl = cls[t], start = ev_type(x) == EV_START;
+                *wl = x;
+                *wr = x;
+                wl += cl & 1u;
+                wr += cl >> 1;
+                strad[n_found] = t;
+                n_found += (cl == 0) & start;
+                cls[t] = (uint8_t)(cl & (0u - start));
             }
         }
         out_l->n[a] = (uint32_t)(wl - out_l->ev[a]);
@@ -958,9 +964,35 @@ static bool tri_usable(const ctx *c, uint32_t t, box *bb)
     return nx != 0.0 || ny != 0.0 || nz != 0.0;
 }
 
-/* Root lists: events in triangle order, radix sorted on (position, type); the sort is stable,
- * so ties stay ordered by triangle. */
-static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L)
+/* One root list: events in triangle order, radix sorted on (position, type); the sort is
+ * stable, so ties stay ordered by triangle. */
+static void root_axis(const box *tb, uint32_t n, lists *L, int a, int *failed)
+{
+    event *e = L->ev[a];
+    size_t m = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        const float lo = tb[i].lo[a], hi = tb[i].hi[a];
+        if (lo == hi) {
+            e[m++] = ev_make(lo, EV_PLANAR, i);
+        } else {
+            e[m++] = ev_make(lo, EV_START, i);
+            e[m++] = ev_make(hi, EV_END, i);
+        }
+    }
+    event *tmp = kdrt__malloc_array(m ? m : 1, sizeof *tmp);
+    if (!tmp) {
+        __atomic_store_n(failed, 1, __ATOMIC_RELAXED);
+        return;
+    }
+    radix_sort(e, tmp, m, TRI_BITS);
+    free(tmp);
+}
+
+/* The three root lists as tasks, and the triangle records (which only need the scene) as a
+ * fourth: on two threads the three sorts alone leave one thread idle for a third of the
+ * phase. */
+static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L, const kdrt_scene *scene,
+                              kdrt__tri **tri_data, kdrt_status *st_tris)
 {
     size_t total = 0, per[3] = {0, 0, 0};
     for (int a = 0; a < 3; a++) {
@@ -978,27 +1010,20 @@ static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L)
     }
     int failed = 0;
 #ifdef _OPENMP
-#  pragma omp parallel for num_threads(c->threads < 3 ? c->threads : 3) schedule(static, 1)
+#  pragma omp parallel num_threads(c->threads) default(none) shared(tb, n, L, failed, scene, tri_data, st_tris)
+#  pragma omp single
 #endif
-    for (int a = 0; a < 3; a++) {
-        event *e = L->ev[a];
-        size_t m = 0;
-        for (uint32_t i = 0; i < n; i++) {
-            const float lo = tb[i].lo[a], hi = tb[i].hi[a];
-            if (lo == hi) {
-                e[m++] = ev_make(lo, EV_PLANAR, i);
-            } else {
-                e[m++] = ev_make(lo, EV_START, i);
-                e[m++] = ev_make(hi, EV_END, i);
-            }
+    {
+#ifdef _OPENMP
+#  pragma omp task default(none) shared(scene, tri_data, st_tris)
+#endif
+        *st_tris = kdrt__tris_build(scene, tri_data);
+        for (int a = 0; a < 3; a++) {
+#ifdef _OPENMP
+#  pragma omp task default(none) shared(tb, n, L, failed) firstprivate(a)
+#endif
+            root_axis(tb, n, L, a, &failed);
         }
-        event *tmp = kdrt__malloc_array(m ? m : 1, sizeof *tmp);
-        if (!tmp) {
-            __atomic_store_n(&failed, 1, __ATOMIC_RELAXED);
-            continue;
-        }
-        radix_sort(e, tmp, m, TRI_BITS);
-        free(tmp);
     }
     if (failed) {
         free(L->owned);
@@ -1182,30 +1207,23 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
         st = kdrt__fail(KDRT_ERR_CANCELLED, "kd-tree build cancelled by the progress callback");
         goto done;
     }
-    st = root_lists(&c, tb, n, &L);
+    kdrt_status st_tris = KDRT_OK;
+    kdrt__tri *tri_data = NULL;
+    st = root_lists(&c, tb, n, &L, scene, &tri_data, &st_tris);
+    tree->tris = tri_data;
     free(tb);
     tb = NULL;
     if (st != KDRT_OK) goto done;
-
-    /* the triangle records only need the scene: make them while the top levels run */
-    kdrt_status st_tris = KDRT_OK;
-    kdrt__tri *tri_data = NULL;
-#ifdef _OPENMP
-#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top, st_tris, tri_data, scene)
-#  pragma omp single
-#endif
-    {
-#ifdef _OPENMP
-#  pragma omp task default(none) shared(st_tris, tri_data, scene)
-#endif
-        st_tris = kdrt__tris_build(scene, &tri_data);
-        build_task(&c, &L, &root, 0, 1.0, &top);
-    }
-    tree->tris = tri_data;
     if (st_tris != KDRT_OK) {
         st = kdrt__fail(st_tris, "kd-tree build: triangle records: %s", kdrt_status_string(st_tris));
         goto done;
     }
+
+#ifdef _OPENMP
+#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top)
+#  pragma omp single
+#endif
+    build_task(&c, &L, &root, 0, 1.0, &top);
     L.owned = NULL; /* freed by build_task */
 
     if (c.failure)
