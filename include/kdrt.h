@@ -346,7 +346,7 @@ typedef struct kdrt_build_options {
     void *progress_user;
 } kdrt_build_options;
 
-/** Fill o with the defaults: cost_traversal 1, cost_intersect 0.6, empty_bonus 0.1, max_depth 0
+/** Fill o with the defaults: cost_traversal 1, cost_intersect 0.3, empty_bonus 0.1, max_depth 0
  *  (automatic), min_leaf_size 0, threads 0, no progress callback. They were chosen by measuring
  *  ray throughput and SAH cost on bunny, dragon and sibenik (figures in lib/api/tree.c). @since 0.1 */
 KDRT_API void kdrt_build_options_init(kdrt_build_options *o);

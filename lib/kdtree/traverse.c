@@ -26,12 +26,24 @@
  * instructions, +6% CPU throughput); the SSE2 slab setup. Measured and dropped: a branch-free
  * near/far select (-20%: the next node's address then waits for the comparison instead of being
  * speculated), prefetching the leaf's triangle records and the pushed child's children (no
- * gain on dragon or dragon-1600k). */
+ * gain on dragon or dragon-1600k).
+ *
+ * Leaves test their triangles four at a time (leaf4 below, SSE2), bit-identical to the
+ * one-triangle test: closest-hit primary rays +12% on dragon and +8% on dragon-1600k at the
+ * old C_I = 0.6, and with the larger leaves it makes worthwhile (C_I = 0.3, lib/api/tree.c)
+ * +21% on both (4.10 -> 4.95 and 2.33 -> 2.85 Mrays/s, 512^2 rays, one thread, the same hits
+ * bit for bit). Measured and dropped: re-ordering the node array into 128-byte blocks of the
+ * pairs most likely visited (by the parents' surface area): callgrind with a 2 MiB last level
+ * counted 48k instead of 51k node misses on 16k dragon-1600k rays, and no change in time; the
+ * misses are in the triangle records (5.4 per ray) and the leaf lists, and are compulsory. */
 #include "kdtree/traverse.h"
 
 #include <float.h>
 #if defined(__SSE2__)
 #  include <emmintrin.h>
+#  define KDRT__LEAF4 1
+#else
+#  define KDRT__LEAF4 0
 #endif
 
 typedef struct stack_entry {
@@ -126,6 +138,120 @@ static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt
     return 1;
 }
 
+#if KDRT__LEAF4
+/* The watertight test of triangle.h on up to four triangles of a leaf at once (SSE2, one
+ * triangle per lane): the same float operations in the same order as kdrt__tri_hit_watertight,
+ * so every lane computes bit for bit the edge functions U, V, W that the one-triangle test
+ * computes, and makes the same decision. Lanes that need the exact double-precision signs (an
+ * edge function or a product of them 0, NaN or underflowed) are handed to the one-triangle test;
+ * lanes that pass are finished by kdrt__tri_watertight_finish, in leaf order, against the
+ * closest t so far: the hit is the one the scalar loop finds. Records are 48 bytes,
+ * ax ay az bx | by bz cx cy | cz -, so three loads and two 4x4 transposes give each coordinate
+ * of the four triangles in one register. */
+typedef struct wt4 {
+    __m128 ox, oy, oz, sx, sy;
+    int kz;
+} wt4;
+
+/* The four-triangle test always uses the cyclic order kx = kz + 1, ky = kz + 2 (mod 3), which
+ * kdrt__wt_ray swaps when dir[kz] < 0 to keep the winding. Unswapped, every edge function comes
+ * out exactly negated (x and y trade places in each a*b - c*d, and rounding is symmetric), so
+ * the decisions, det = -(U+V+W), and u = V/det, v = W/det are bit for bit the same. The shear
+ * and origin values are the ray's own, traded back when it swapped. */
+static inline void wt4_init(wt4 *q, const kdrt__wt_ray *r)
+{
+    const int swapped = r->kx != (r->kz == 2 ? 0 : r->kz + 1);
+    q->kz = r->kz;
+    q->ox = _mm_set1_ps(swapped ? r->oky : r->okx);
+    q->oy = _mm_set1_ps(swapped ? r->okx : r->oky);
+    q->oz = _mm_set1_ps(r->okz);
+    q->sx = _mm_set1_ps(swapped ? r->sy : r->sx);
+    q->sy = _mm_set1_ps(swapped ? r->sx : r->sy);
+}
+
+/* Edge functions of four triangles whose coordinates are c[3 * vertex + axis], for the constant
+ * permutation kx, ky, kz. */
+static inline __attribute__((always_inline)) void edges4(const __m128 *c, const wt4 *q, const int kx,
+                                                         const int ky, const int kz, __m128 *U,
+                                                         __m128 *V, __m128 *W)
+{
+    const __m128 ax = _mm_sub_ps(c[kx], q->ox), ay = _mm_sub_ps(c[ky], q->oy), az = _mm_sub_ps(c[kz], q->oz);
+    const __m128 bx = _mm_sub_ps(c[3 + kx], q->ox), by = _mm_sub_ps(c[3 + ky], q->oy), bz = _mm_sub_ps(c[3 + kz], q->oz);
+    const __m128 cx = _mm_sub_ps(c[6 + kx], q->ox), cy = _mm_sub_ps(c[6 + ky], q->oy), cz = _mm_sub_ps(c[6 + kz], q->oz);
+    const __m128 Ax = _mm_sub_ps(ax, _mm_mul_ps(q->sx, az)), Ay = _mm_sub_ps(ay, _mm_mul_ps(q->sy, az));
+    const __m128 Bx = _mm_sub_ps(bx, _mm_mul_ps(q->sx, bz)), By = _mm_sub_ps(by, _mm_mul_ps(q->sy, bz));
+    const __m128 Cx = _mm_sub_ps(cx, _mm_mul_ps(q->sx, cz)), Cy = _mm_sub_ps(cy, _mm_mul_ps(q->sy, cz));
+    *U = _mm_sub_ps(_mm_mul_ps(Cx, By), _mm_mul_ps(Cy, Bx));
+    *V = _mm_sub_ps(_mm_mul_ps(Ax, Cy), _mm_mul_ps(Ay, Cx));
+    *W = _mm_sub_ps(_mm_mul_ps(Bx, Ay), _mm_mul_ps(By, Ax));
+}
+
+static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, const uint32_t *ids,
+                                                       uint32_t n, const kdrt__wt_ray *r, const wt4 *q,
+                                                       const int any, float tnear, float *best_t,
+                                                       float *best_u, float *best_v, uint32_t *best_prim)
+{
+    const float *p[4];
+    p[0] = tris[ids[0]].data;
+    p[1] = n > 1 ? tris[ids[1]].data : p[0];   /* lanes beyond n repeat triangle 0, masked off */
+    p[2] = n > 2 ? tris[ids[2]].data : p[0];
+    p[3] = n > 3 ? tris[ids[3]].data : p[0];
+    __m128 c[9];
+    c[0] = _mm_loadu_ps(p[0]);
+    c[1] = _mm_loadu_ps(p[1]);
+    c[2] = _mm_loadu_ps(p[2]);
+    c[3] = _mm_loadu_ps(p[3]);
+    _MM_TRANSPOSE4_PS(c[0], c[1], c[2], c[3]);   /* ax ay az bx */
+    c[4] = _mm_loadu_ps(p[0] + 4);
+    c[5] = _mm_loadu_ps(p[1] + 4);
+    c[6] = _mm_loadu_ps(p[2] + 4);
+    c[7] = _mm_loadu_ps(p[3] + 4);
+    _MM_TRANSPOSE4_PS(c[4], c[5], c[6], c[7]);   /* by bz cx cy */
+    c[8] = _mm_movelh_ps(_mm_unpacklo_ps(_mm_load_ss(p[0] + 8), _mm_load_ss(p[1] + 8)),
+                         _mm_unpacklo_ps(_mm_load_ss(p[2] + 8), _mm_load_ss(p[3] + 8)));   /* cz */
+    __m128 U, V, W;
+    switch (q->kz) {   /* constant per ray: predicted */
+    case 0: edges4(c, q, 1, 2, 0, &U, &V, &W); break;
+    case 1: edges4(c, q, 2, 0, 1, &U, &V, &W); break;
+    default: edges4(c, q, 0, 1, 2, &U, &V, &W); break;
+    }
+    /* the one-triangle test's decisions: reject UV < 0; if |UV W| > 0, reject when the signs of
+     * U and W differ, else (0, NaN, underflow) decide exactly */
+    const __m128 UV = _mm_mul_ps(U, V);
+    const __m128 abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
+    const int lanes = (1 << n) - 1;
+    const int reject = _mm_movemask_ps(_mm_cmplt_ps(UV, _mm_setzero_ps()));
+    const int common = _mm_movemask_ps(_mm_cmpgt_ps(_mm_and_ps(_mm_mul_ps(UV, W), abs_mask), _mm_setzero_ps()));
+    const int sign_differs = _mm_movemask_ps(_mm_xor_ps(U, W));
+    const int pass = lanes & ~reject & common & ~sign_differs;
+    const int exact = lanes & ~reject & ~common;
+    int m = pass | exact;
+    if (KDRT__LIKELY(m == 0)) return 0;
+    float Us[4], Vs[4], Ws[4];
+    _mm_storeu_ps(Us, U);
+    _mm_storeu_ps(Vs, V);
+    _mm_storeu_ps(Ws, W);
+    int found = 0;
+    while (m) {
+        const int i = __builtin_ctz((unsigned)m);
+        m &= m - 1;
+        float t, u, v;
+        const int h = (exact >> i) & 1
+                          ? kdrt__tri_hit_watertight(&tris[ids[i]], r, tnear, *best_t, &t, &u, &v)
+                          : kdrt__tri_watertight_finish(p[i], r, Us[i], Vs[i], Ws[i], tnear, *best_t, &t, &u, &v);
+        if (h) {
+            if (any) return 1;
+            *best_t = t;
+            *best_u = u;
+            *best_v = v;
+            *best_prim = ids[i];
+            found = 1;
+        }
+    }
+    return found;
+}
+#endif
+
 /* Exhaustive loop over every triangle, used only if the tree is deeper than the stack. */
 static int brute_force(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test, int any,
                        const kdrt__wt_ray *r, float tnear, float tfar, kdrt_hit *hit)
@@ -163,6 +289,10 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
     const float tnear = ray->tnear;
     float best_t = ray->tfar, best_u = 0.0f, best_v = 0.0f;
     uint32_t best_prim = KDRT_INVALID_ID;
+#if KDRT__LEAF4
+    wt4 q;
+    wt4_init(&q, &s.tri_ray);
+#endif
 
     for (;;) {
         kdrt__node n = nodes[idx];
@@ -210,6 +340,15 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
 
         const uint32_t count = n.word.prim_count;
         const uint32_t *leaf = refs + (n.bits >> 2);
+#if KDRT__LEAF4
+        if (test == KDRT__TRI_WATERTIGHT) {
+            for (uint32_t i = 0; i < count; i += 4) {
+                const uint32_t k = count - i < 4 ? count - i : 4;
+                if (leaf4(tris, leaf + i, k, &s.tri_ray, &q, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
+                    return 1;
+            }
+        } else
+#endif
         for (uint32_t i = 0; i < count; i++) {
             const uint32_t prim = leaf[i];
             float t, u, v;

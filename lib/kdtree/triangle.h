@@ -112,6 +112,46 @@ static inline double kdrt__tri_plane_t(const float *p, const kdrt__wt_ray *r)
     return (ox * nx + oy * ny + oz * nz) / ((double)d[0] * nx + (double)d[1] * ny + (double)d[2] * nz);
 }
 
+/* The rest of the watertight test once the inside test has passed with edge functions U, V, W
+ * (the triangle's record p): the determinant, t as the plane distance, the barycentrics.
+ * Shared by the one-triangle test below and the four-triangle test of traverse.c, so both give
+ * bit-identical hits. */
+static inline int kdrt__tri_watertight_finish(const float *p, const kdrt__wt_ray *r, float U, float V,
+                                              float W, float tnear, float tfar, float *t_out,
+                                              float *u_out, float *v_out)
+{
+    const float det = U + V + W;
+    if (det == 0.0f) return 0; /* ray in the triangle's plane, or a degenerate triangle */
+    /* The inside test has decided the hit; t is not taken from the paper's scaled
+     * T = U*Sz*az + V*Sz*bz + W*Sz*cz. Each edge function carries an absolute error of about
+     * eps * |products|, i.e. eps * L^2 for a triangle of size L, while det is the projected area:
+     * for a large, long or obliquely seen triangle close to the origin (interiors: sponza,
+     * sibenik) T/det lost up to 2.6e-3 of t. Instead t is the plane distance
+     * ((v0 - org) . n) / (dir . n), n = (v1 - v0) x (v2 - v0), in double: the differences of
+     * floats are exact there and the products nearly so, so t is correct to a few ulp of float
+     * whenever the hit is not grazing (where any t is ill-conditioned). It runs only for the few
+     * triangles that pass the inside test. */
+    double t = kdrt__tri_plane_t(p, r);
+    /* The hit point lies in the triangle, so its t lies within the vertices' extent along the
+     * dominant axis, [min, max] of Sz * (az, bz, cz). Where the inside test and the plane
+     * disagree (a grazing triangle at a vertex or edge the ray passes by rounding) this keeps t
+     * consistent with the decision, and with the cells holding the triangle, which the
+     * traversal's early exit relies on. */
+    const float *pz = p + r->kz;
+    const float oz = r->okz;
+    const float za = r->sz * (pz[0] - oz), zb = r->sz * (pz[3] - oz), zc = r->sz * (pz[6] - oz);
+    const float zab_lo = za < zb ? za : zb, zab_hi = za < zb ? zb : za;
+    const float zlo = zab_lo < zc ? zab_lo : zc, zhi = zab_hi > zc ? zab_hi : zc;
+    t = t < (double)zlo ? (double)zlo : t;
+    t = t > (double)zhi ? (double)zhi : t;
+    if (!(t >= (double)tnear && t <= (double)tfar)) return 0; /* NaN (dir . n == 0) misses */
+    const float rcp = 1.0f / det;
+    *t_out = (float)t;
+    *u_out = V * rcp;
+    *v_out = W * rcp;
+    return 1;
+}
+
 /* Hit of the ray with the triangle for t in [tnear, tfar]: writes t and the barycentrics of
  * vertices 1 and 2 (hit = (1-u-v) v0 + u v1 + v v2) and returns 1, else returns 0. */
 static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_ray *r, float tnear,
@@ -154,34 +194,7 @@ static inline int kdrt__tri_hit_watertight(const kdrt__tri *tri, const kdrt__wt_
         /* mixed signs (not all >= 0 and not all <= 0) miss, either winding hits */
         if (((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f))) return 0;
     }
-    const float det = U + V + W;
-    if (det == 0.0f) return 0; /* ray in the triangle's plane, or a degenerate triangle */
-    /* The inside test has decided the hit; t is not taken from the paper's scaled
-     * T = U*Sz*az + V*Sz*bz + W*Sz*cz. Each edge function carries an absolute error of about
-     * eps * |products|, i.e. eps * L^2 for a triangle of size L, while det is the projected area:
-     * for a large, long or obliquely seen triangle close to the origin (interiors: sponza,
-     * sibenik) T/det lost up to 2.6e-3 of t. Instead t is the plane distance
-     * ((v0 - org) . n) / (dir . n), n = (v1 - v0) x (v2 - v0), in double: the differences of
-     * floats are exact there and the products nearly so, so t is correct to a few ulp of float
-     * whenever the hit is not grazing (where any t is ill-conditioned). It runs only for the few
-     * triangles that pass the inside test. */
-    double t = kdrt__tri_plane_t(p, r);
-    /* The hit point lies in the triangle, so its t lies within the vertices' extent along the
-     * dominant axis, [min, max] of Sz * (az, bz, cz). Where the inside test and the plane
-     * disagree (a grazing triangle at a vertex or edge the ray passes by rounding) this keeps t
-     * consistent with the decision, and with the cells holding the triangle, which the
-     * traversal's early exit relies on. */
-    const float za = r->sz * az, zb = r->sz * bz, zc = r->sz * cz;
-    const float zab_lo = za < zb ? za : zb, zab_hi = za < zb ? zb : za;
-    const float zlo = zab_lo < zc ? zab_lo : zc, zhi = zab_hi > zc ? zab_hi : zc;
-    t = t < (double)zlo ? (double)zlo : t;
-    t = t > (double)zhi ? (double)zhi : t;
-    if (!(t >= (double)tnear && t <= (double)tfar)) return 0; /* NaN (dir . n == 0) misses */
-    const float rcp = 1.0f / det;
-    *t_out = (float)t;
-    *u_out = V * rcp;
-    *v_out = W * rcp;
-    return 1;
+    return kdrt__tri_watertight_finish(p, r, U, V, W, tnear, tfar, t_out, u_out, v_out);
 }
 
 /* ------------------------------------------------------------------------------------------ */
