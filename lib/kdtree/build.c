@@ -133,29 +133,55 @@ static void radix_sort(event *a, event *tmp, size_t n, unsigned lo_bit)
     if (src != a) memcpy(a, src, n * sizeof *a);
 }
 
-static int cmp_event(const void *pa, const void *pb)
+static void insertion_sort(event *a, size_t n)
 {
-    event a = *(const event *)pa, b = *(const event *)pb;
-    return (a > b) - (a < b);
+    for (size_t i = 1; i < n; i++) {
+        event x = a[i];
+        size_t j = i;
+        while (j > 0 && a[j - 1] > x) {
+            a[j] = a[j - 1];
+            j--;
+        }
+        a[j] = x;
+    }
 }
 
-/* Full sort of a small list; keys are unique within one axis, so any correct sort gives the
- * same order. */
+/* Full sort of the new events of a node; keys are unique within one axis, so any correct sort
+ * gives the same order. Quicksort (median of three, smaller part first) down to insertion sort
+ * of short runs: about 5 million calls of mostly 2..16 events on dragon-1600k, where qsort's
+ * callback compare was 3% of the build. */
 static void sort_events(event *a, size_t n)
 {
-    if (n <= 24) {
-        for (size_t i = 1; i < n; i++) {
-            event x = a[i];
-            size_t j = i;
-            while (j > 0 && a[j - 1] > x) {
-                a[j] = a[j - 1];
-                j--;
-            }
-            a[j] = x;
+    while (n > 24) {
+        event *m = a + n / 2, *z = a + n - 1;
+        /* median of a[0], a[n/2], a[n-1] as the pivot, left at *m */
+        if (*m < *a) { event t = *m; *m = *a; *a = t; }
+        if (*z < *m) {
+            event t = *z; *z = *m; *m = t;
+            if (*m < *a) { t = *m; *m = *a; *a = t; }
         }
-    } else {
-        qsort(a, n, sizeof *a, cmp_event);
+        const event pivot = *m;
+        size_t i = 0, j = n - 1;
+        for (;;) { /* Hoare partition; a[0] <= pivot <= a[n-1] bound both scans */
+            while (a[i] < pivot) i++;
+            while (a[j] > pivot) j--;
+            if (i >= j) break;
+            event t = a[i]; a[i] = a[j]; a[j] = t;
+            i++;
+            j--;
+        }
+        /* a[0..j] <= pivot <= a[j+1..n) */
+        const size_t left = j + 1, right = n - left;
+        if (left < right) {
+            sort_events(a, left);
+            a += left;
+            n = right;
+        } else {
+            sort_events(a + left, right);
+            n = left;
+        }
     }
+    insertion_sort(a, n);
 }
 
 /* ------------------------------------------------------------------------------------------ */
