@@ -35,7 +35,16 @@
  * bit for bit). Measured and dropped: re-ordering the node array into 128-byte blocks of the
  * pairs most likely visited (by the parents' surface area): callgrind with a 2 MiB last level
  * counted 48k instead of 51k node misses on 16k dragon-1600k rays, and no change in time; the
- * misses are in the triangle records (5.4 per ray) and the leaf lists, and are compulsory. */
+ * misses are in the triangle records (5.4 per ray) and the leaf lists, and are compulsory.
+ *
+ * Per ray now (counters in a scratch build, 256^2 primary rays of the bench_rays view, trees of
+ * the C_I = 0.3 default): dragon 25.0 inner nodes, 3.4 leaves, 3.3 four-triangle batches (11.6
+ * triangles); dragon-1600k 33.4 inner nodes, 4.3 leaves, 3.2 batches (11.3 triangles); before,
+ * at C_I = 0.6 and one triangle at a time: 27.4 / 3.5 / 6.5 triangles and 35.7 / 4.5 / 6.4.
+ * callgrind: 2050 instructions per ray on dragon-1600k (128^2 rays), 76% in the walk, 23% in
+ * the leaves; the inner-node loop is now most of the time. Measured and dropped: eight
+ * triangles at once with AVX (-march=native): +1-3%, not worth a second code path with
+ * run-time dispatch; the sign bits in a register instead of a per-axis array (+1%, noise). */
 #include "kdtree/traverse.h"
 
 #include <float.h>
