@@ -526,7 +526,10 @@ static bool sweep_axis(const ctx *c, const lists *L, const box *b, uint32_t k, s
     return found;
 }
 
-/* Axes in order, ties to the lower axis. Big nodes sweep their three axes as parallel tasks. */
+/* Axes in order, ties to the lower axis. Big nodes sweep their three axes as parallel tasks,
+ * in a taskgroup: a taskwait would also wait for the child subtrees that build_task spawned
+ * earlier in the same task (it descends into right children inline), and the thread slept
+ * until another thread had built them (0.2 s idle after the root split on dragon-1600k). */
 static bool find_split(const ctx *c, const lists *L, const box *b, bool parallel, split *best)
 {
     split per[3];
@@ -534,15 +537,17 @@ static bool find_split(const ctx *c, const lists *L, const box *b, bool parallel
     const double leaf_cost = c->c_i * (double)L->tris;
     for (uint32_t k = 0; k < 3; k++) per[k].cost = leaf_cost;
     if (parallel) {
-        for (uint32_t k = 0; k < 3; k++) {
+#ifdef _OPENMP
+#  pragma omp taskgroup
+#endif
+        {
+            for (uint32_t k = 0; k < 3; k++) {
 #ifdef _OPENMP
 #  pragma omp task default(none) shared(per, found) firstprivate(c, L, b, k)
 #endif
-            found[k] = sweep_axis(c, L, b, k, &per[k]);
+                found[k] = sweep_axis(c, L, b, k, &per[k]);
+            }
         }
-#ifdef _OPENMP
-#  pragma omp taskwait
-#endif
     } else {
         for (uint32_t k = 0; k < 3; k++) found[k] = sweep_axis(c, L, b, k, &per[k]);
     }
