@@ -133,6 +133,60 @@ static void radix_sort(event *a, event *tmp, size_t n, unsigned lo_bit)
     if (src != a) memcpy(a, src, n * sizeof *a);
 }
 
+/* radix_sort by up to `threads` threads, for big arrays, called outside any parallel region.
+ * Each pass counts the digits of each thread's contiguous chunk; for every digit, chunk t
+ * scatters after the chunks before it, so the passes are stable and the result is radix_sort's
+ * whatever the number of threads. Falls back to radix_sort when it cannot allocate. */
+static void radix_sort_par(event *a, event *tmp, size_t n, unsigned lo_bit, int threads)
+{
+#ifdef _OPENMP
+    enum { MAX_BITS = 12, NB = 1u << MAX_BITS };
+    size_t *count = threads > 1 && n >= ((size_t)1 << 16)
+                        ? kdrt__malloc_array(2 * (size_t)threads * NB, sizeof *count) : NULL;
+    if (count) {
+        const unsigned bits = 64u - lo_bit, passes = (bits + MAX_BITS - 1) / MAX_BITS;
+        const unsigned width = (bits + passes - 1) / passes;
+        const uint64_t mask = ((uint64_t)1 << width) - 1;
+        event *buf[2] = {a, tmp};
+        int cur = 0;
+#  pragma omp parallel num_threads(threads) default(none) shared(count, buf, cur, n, lo_bit, width, mask)
+        {
+            const int nt = omp_get_num_threads(), id = omp_get_thread_num();
+            const size_t i0 = n * (size_t)id / (size_t)nt, i1 = n * (size_t)(id + 1) / (size_t)nt;
+            size_t *cnt = count + (size_t)id * NB, *off = count + (size_t)(nt + id) * NB;
+            for (unsigned shift = lo_bit; shift < 64; shift += width) {
+                const event *src = buf[cur];
+                event *dst = buf[cur ^ 1];
+                memset(cnt, 0, NB * sizeof *cnt);
+                for (size_t i = i0; i < i1; i++) cnt[(src[i] >> shift) & mask]++;
+#  pragma omp barrier
+                /* a pass where every key has the same digit changes nothing */
+                const size_t d0 = (size_t)((src[0] >> shift) & mask);
+                size_t same = 0;
+                for (int t = 0; t < nt; t++) same += count[(size_t)t * NB + d0];
+                if (same != n) {
+                    size_t sum = 0;
+                    for (size_t b = 0; b <= mask; b++)
+                        for (int t = 0; t < nt; t++) {
+                            if (t == id) off[b] = sum;
+                            sum += count[(size_t)t * NB + b];
+                        }
+                    for (size_t i = i0; i < i1; i++) dst[off[(src[i] >> shift) & mask]++] = src[i];
+                }
+#  pragma omp barrier
+#  pragma omp single
+                cur ^= same != n;
+            }
+        }
+        if (cur) memcpy(a, tmp, n * sizeof *a);
+        free(count);
+        return;
+    }
+#endif
+    (void)threads;
+    radix_sort(a, tmp, n, lo_bit);
+}
+
 static void insertion_sort(event *a, size_t n)
 {
     for (size_t i = 1; i < n; i++) {
@@ -995,43 +1049,24 @@ static bool tri_usable(const ctx *c, uint32_t t, box *bb)
     return nx != 0.0 || ny != 0.0 || nz != 0.0;
 }
 
-/* One root list: events in triangle order, radix sorted on (position, type); the sort is
- * stable, so ties stay ordered by triangle. */
-static void root_axis(const box *tb, uint32_t n, lists *L, int a, int *failed)
-{
-    event *e = L->ev[a];
-    size_t m = 0;
-    for (uint32_t i = 0; i < n; i++) {
-        const float lo = tb[i].lo[a], hi = tb[i].hi[a];
-        if (lo == hi) {
-            e[m++] = ev_make(lo, EV_PLANAR, i);
-        } else {
-            e[m++] = ev_make(lo, EV_START, i);
-            e[m++] = ev_make(hi, EV_END, i);
-        }
-    }
-    event *tmp = kdrt__malloc_array(m ? m : 1, sizeof *tmp);
-    if (!tmp) {
-        __atomic_store_n(failed, 1, __ATOMIC_RELAXED);
-        return;
-    }
-    radix_sort(e, tmp, m, TRI_BITS);
-    free(tmp);
-}
-
-/* The three root lists as tasks, and the triangle records (which only need the scene) as a
- * fourth: on two threads the three sorts alone leave one thread idle for a third of the
- * phase. */
-static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L, const kdrt_scene *scene,
-                              kdrt__tri **tri_data, kdrt_status *st_tris)
+/* Root lists: events in triangle order (one axis per thread), then radix sorted on (position,
+ * type) by all threads, one axis after the other; the sort is stable, so ties stay ordered by
+ * triangle. */
+static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L)
 {
     size_t total = 0, per[3] = {0, 0, 0};
     for (int a = 0; a < 3; a++) {
         for (uint32_t i = 0; i < n; i++) per[a] += tb[i].lo[a] == tb[i].hi[a] ? 1 : 2;
         total += per[a];
     }
+    const size_t most = per[0] > per[1] ? (per[0] > per[2] ? per[0] : per[2]) : (per[1] > per[2] ? per[1] : per[2]);
     event *blk = kdrt__malloc_array(total ? total : 1, sizeof(event));
-    if (!blk) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory for %zu events", total);
+    event *tmp = kdrt__malloc_array(most ? most : 1, sizeof(event));
+    if (!blk || !tmp) {
+        free(blk);
+        free(tmp);
+        return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory for %zu events", total);
+    }
     L->owned = blk;
     L->tris = n;
     for (int a = 0; a < 3; a++) {
@@ -1039,28 +1074,24 @@ static kdrt_status root_lists(ctx *c, const box *tb, uint32_t n, lists *L, const
         L->n[a] = (uint32_t)per[a];
         blk += per[a];
     }
-    int failed = 0;
 #ifdef _OPENMP
-#  pragma omp parallel num_threads(c->threads) default(none) shared(tb, n, L, failed, scene, tri_data, st_tris)
-#  pragma omp single
+#  pragma omp parallel for num_threads(c->threads < 3 ? c->threads : 3) schedule(static, 1)
 #endif
-    {
-#ifdef _OPENMP
-#  pragma omp task default(none) shared(scene, tri_data, st_tris)
-#endif
-        *st_tris = kdrt__tris_build(scene, tri_data);
-        for (int a = 0; a < 3; a++) {
-#ifdef _OPENMP
-#  pragma omp task default(none) shared(tb, n, L, failed) firstprivate(a)
-#endif
-            root_axis(tb, n, L, a, &failed);
+    for (int a = 0; a < 3; a++) {
+        event *e = L->ev[a];
+        size_t m = 0;
+        for (uint32_t i = 0; i < n; i++) {
+            const float lo = tb[i].lo[a], hi = tb[i].hi[a];
+            if (lo == hi) {
+                e[m++] = ev_make(lo, EV_PLANAR, i);
+            } else {
+                e[m++] = ev_make(lo, EV_START, i);
+                e[m++] = ev_make(hi, EV_END, i);
+            }
         }
     }
-    if (failed) {
-        free(L->owned);
-        L->owned = NULL;
-        return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kd-tree build: out of memory sorting events");
-    }
+    for (int a = 0; a < 3; a++) radix_sort_par(L->ev[a], tmp, L->n[a], TRI_BITS, c->threads);
+    free(tmp);
     return KDRT_OK;
 }
 
@@ -1108,10 +1139,13 @@ static kdrt_status morton_order(const ctx *c, uint32_t *tris, box *tb, uint32_t 
         }
         keys[i] = ((uint64_t)code << 32) | i; /* i: position in tris, itself in scene order */
     }
-    radix_sort(keys, keys + n, n, 32);
+    radix_sort_par(keys, keys + n, n, 32, c->threads);
     memcpy(tmp_box, tb, (size_t)n * sizeof *tb);
-    for (uint32_t i = 0; i < n; i++) {
-        const uint32_t j = (uint32_t)keys[i];
+#ifdef _OPENMP
+#  pragma omp parallel for num_threads(c->threads) schedule(static)
+#endif
+    for (int64_t ii = 0; ii < (int64_t)n; ii++) {
+        const uint32_t i = (uint32_t)ii, j = (uint32_t)keys[i];
         tb[i] = tmp_box[j];
         keys[n + i] = tris[j];
     }
@@ -1238,23 +1272,31 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
         st = kdrt__fail(KDRT_ERR_CANCELLED, "kd-tree build cancelled by the progress callback");
         goto done;
     }
-    kdrt_status st_tris = KDRT_OK;
-    kdrt__tri *tri_data = NULL;
-    st = root_lists(&c, tb, n, &L, scene, &tri_data, &st_tris);
-    tree->tris = tri_data;
+    st = root_lists(&c, tb, n, &L);
     free(tb);
     tb = NULL;
     if (st != KDRT_OK) goto done;
+
+    /* the triangle records only need the scene: make them while the top levels run (the
+     * root's split leaves the second thread idle) */
+    kdrt_status st_tris = KDRT_OK;
+    kdrt__tri *tri_data = NULL;
+#ifdef _OPENMP
+#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top, st_tris, tri_data, scene)
+#  pragma omp single
+#endif
+    {
+#ifdef _OPENMP
+#  pragma omp task default(none) shared(st_tris, tri_data, scene)
+#endif
+        st_tris = kdrt__tris_build(scene, &tri_data);
+        build_task(&c, &L, &root, 0, 1.0, &top);
+    }
+    tree->tris = tri_data;
     if (st_tris != KDRT_OK) {
         st = kdrt__fail(st_tris, "kd-tree build: triangle records: %s", kdrt_status_string(st_tris));
         goto done;
     }
-
-#ifdef _OPENMP
-#  pragma omp parallel num_threads(c.threads) default(none) shared(c, L, root, top)
-#  pragma omp single
-#endif
-    build_task(&c, &L, &root, 0, 1.0, &top);
     L.owned = NULL; /* freed by build_task */
 
     if (c.failure)
