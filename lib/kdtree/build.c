@@ -31,7 +31,10 @@
  *  - Serial subtrees are built depth first into growable arrays ("segments") whose event lists
  *    live on a per-thread stack arena (no malloc per node). The upper levels (nodes of at least
  *    TASK_MIN_TRIS triangles) run as OpenMP tasks, keep their lists in malloc'd blocks, and sweep
- *    their three axes in parallel. Nothing depends on the schedule: each axis is swept on its
+ *    their three axes in parallel. No task waits for its child subtrees (with libgomp a waiting
+ *    thread only runs its own children and otherwise sleeps; see build_task and find_split);
+ *    the threads meet at the region's end, and the block sizes are summed afterwards. The
+ *    root's radix sorts use all threads. Nothing depends on the schedule: each axis is swept on its
  *    own, and the layout is fixed by the tree's shape alone: the descendants of node X form the
  *    block [left, right, block(left), block(right)], leaf lists follow the depth-first order of
  *    the leaves. A last pass copies each segment to its place in that layout. So the tree is
