@@ -310,6 +310,17 @@ KDRT_API const char *kdrt_scene_material_name(const kdrt_scene *scene, uint32_t 
 KDRT_API kdrt_status kdrt_scene_set_material(kdrt_scene *scene, uint32_t index,
                                              const kdrt_material *material);
 
+/** Replace the default material, the one of triangles without a material (OBJ faces before any
+ *  usemtl, meshes added with KDRT_INVALID_ID, every triangle of a scene without materials); it
+ *  starts as kdrt_material_init() gives it. Copied. Not stored in .kdtree files (set it again
+ *  after kdrt_tree_load(), as tools apply material overrides). Errors: KDRT_ERR_INVALID_ARGUMENT
+ *  (NULL, a NaN or infinite field). Not while a render reads the scene; a render job picks the
+ *  change up at its next kdrt_job_restart(). @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_set_default_material(kdrt_scene *scene, const kdrt_material *material);
+
+/** Copy the default material into *material. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+KDRT_API kdrt_status kdrt_scene_get_default_material(const kdrt_scene *scene, kdrt_material *material);
+
 /** Copy light `index` into *light. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
 KDRT_API kdrt_status kdrt_scene_get_light(const kdrt_scene *scene, uint32_t index,
                                           kdrt_light *light);

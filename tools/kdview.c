@@ -154,6 +154,7 @@ typedef struct viewer {
 
     uint32_t material_count;
     kdrt_material *original_materials;
+    kdrt_material original_default;   /* the default material (triangles without one) */
     size_t preset;
     uint32_t base_lights, added_lights;
     float scene_min[3], scene_max[3];
@@ -207,30 +208,34 @@ static void pause_job(viewer *v)
     (void)kdrt_job_wait(v->job);
 }
 
+/* The preset's surface on one material (index 0: the material as it was). */
+static kdrt_material preset_material(const material_preset *p, size_t preset, kdrt_material mat)
+{
+    if (preset != 0) {
+        memcpy(mat.diffuse, p->diffuse, sizeof mat.diffuse);
+        memcpy(mat.specular, p->specular, sizeof mat.specular);
+        memset(mat.ambient, 0, sizeof mat.ambient);
+        mat.shininess = p->shininess;
+        mat.reflectivity = p->reflectivity;
+        mat.transparency = p->transparency;
+        mat.ior = p->ior;
+        mat.illum = p->illum;
+        /* emission kept: emissive panels stay lights */
+    }
+    return mat;
+}
+
 static void apply_preset(viewer *v)
 {
-    if (v->material_count == 0) {
-        /* triangles without a material use the library's default, which has no setter */
-        if (!v->quiet) printf("surface presets: the scene has no materials\n");
-        return;
-    }
     pause_job(v);
     const material_preset *p = &presets[v->preset];
     for (uint32_t m = 0; m < v->material_count; m++) {
-        kdrt_material mat = v->original_materials[m];
-        if (v->preset != 0) {
-            memcpy(mat.diffuse, p->diffuse, sizeof mat.diffuse);
-            memcpy(mat.specular, p->specular, sizeof mat.specular);
-            memset(mat.ambient, 0, sizeof mat.ambient);
-            mat.shininess = p->shininess;
-            mat.reflectivity = p->reflectivity;
-            mat.transparency = p->transparency;
-            mat.ior = p->ior;
-            mat.illum = p->illum;
-            /* emission kept: emissive panels stay lights */
-        }
+        kdrt_material mat = preset_material(p, v->preset, v->original_materials[m]);
         kdrt_scene_set_material(v->scene, m, &mat);
     }
+    /* and the triangles without a material (all of them in a scene without materials) */
+    kdrt_material def = preset_material(p, v->preset, v->original_default);
+    kdrt_scene_set_default_material(v->scene, &def);
     if (!v->quiet) printf("surface: %s\n", p->name);
     restart(v);
 }
@@ -580,6 +585,7 @@ int main(int argc, char **argv)
     v.material_count = si.material_count;
     v.original_materials = calloc(v.material_count ? v.material_count : 1, sizeof *v.original_materials);
     for (uint32_t m = 0; m < v.material_count; m++) kdrt_scene_get_material(v.scene, m, &v.original_materials[m]);
+    kdrt_scene_get_default_material(v.scene, &v.original_default);
 
     /* The start camera, as kdrender's. */
     int code = view_opts_camera(&vo, v.scene, input, &v.camera, stderr);

@@ -70,8 +70,36 @@ static bool parse_light(const char *spec, kdrt_light *l)
     return n == next;
 }
 
-/* Apply "NAME:key=value:..." to the matching materials. Returns 0 ok, 1 bad syntax, 2 no such
- * material. */
+/* Apply the fields f[1..n) ("key=value") to *mat. Returns false on bad syntax. */
+static bool apply_fields(kdrt_material *mat, char **f, int n)
+{
+    for (int k = 1; k < n; k++) {
+        char *eq = strchr(f[k], '=');
+        if (!eq) return false;
+        *eq = '\0';
+        const char *key = f[k], *val = eq + 1;
+        float *rgb = !strcmp(key, "kd") ? mat->diffuse : !strcmp(key, "ka") ? mat->ambient
+                   : !strcmp(key, "ks") ? mat->specular : !strcmp(key, "ke") ? mat->emission : NULL;
+        float x;
+        bool ok = true;
+        if (rgb) ok = cli_parse_floats(val, rgb, 3);
+        else if (!strcmp(key, "ns")) ok = cli_parse_float(val, 0, 1e6f, &mat->shininess);
+        else if (!strcmp(key, "reflect")) ok = cli_parse_float(val, 0, 1, &mat->reflectivity);
+        else if (!strcmp(key, "transparency")) ok = cli_parse_float(val, 0, 1, &mat->transparency);
+        else if (!strcmp(key, "ior")) ok = cli_parse_float(val, 0.01f, 100, &mat->ior);
+        else if (!strcmp(key, "illum")) {
+            ok = cli_parse_float(val, 0, 9, &x) && x == floorf(x);
+            mat->illum = (int32_t)x;
+        } else ok = false;
+        *eq = '=';
+        if (!ok) return false;
+    }
+    return true;
+}
+
+/* Apply "NAME:key=value:..." to the matching materials: those named NAME, every one for "*";
+ * "*" and "default" also change the default material (triangles without one: every triangle
+ * of a scene without materials). Returns 0 ok, 1 bad syntax, 2 no such material. */
 static int apply_material(kdrt_scene *scene, const char *spec)
 {
     char buf[512];
@@ -88,28 +116,15 @@ static int apply_material(kdrt_scene *scene, const char *spec)
         if (strcmp(f[0], "*") && (!name || strcmp(name, f[0]))) continue;
         kdrt_material mat;
         kdrt_scene_get_material(scene, m, &mat);
-        for (int k = 1; k < n; k++) {
-            char *eq = strchr(f[k], '=');
-            if (!eq) return 1;
-            *eq = '\0';
-            const char *key = f[k], *val = eq + 1;
-            float *rgb = !strcmp(key, "kd") ? mat.diffuse : !strcmp(key, "ka") ? mat.ambient
-                       : !strcmp(key, "ks") ? mat.specular : !strcmp(key, "ke") ? mat.emission : NULL;
-            float x;
-            bool ok = true;
-            if (rgb) ok = cli_parse_floats(val, rgb, 3);
-            else if (!strcmp(key, "ns")) ok = cli_parse_float(val, 0, 1e6f, &mat.shininess);
-            else if (!strcmp(key, "reflect")) ok = cli_parse_float(val, 0, 1, &mat.reflectivity);
-            else if (!strcmp(key, "transparency")) ok = cli_parse_float(val, 0, 1, &mat.transparency);
-            else if (!strcmp(key, "ior")) ok = cli_parse_float(val, 0.01f, 100, &mat.ior);
-            else if (!strcmp(key, "illum")) {
-                ok = cli_parse_float(val, 0, 9, &x) && x == floorf(x);
-                mat.illum = (int32_t)x;
-            } else ok = false;
-            *eq = '=';
-            if (!ok) return 1;
-        }
+        if (!apply_fields(&mat, f, n)) return 1;
         if (kdrt_scene_set_material(scene, m, &mat) != KDRT_OK) return 1;
+        matched++;
+    }
+    if (!strcmp(f[0], "*") || !strcmp(f[0], "default")) {
+        kdrt_material mat;
+        kdrt_scene_get_default_material(scene, &mat);
+        if (!apply_fields(&mat, f, n)) return 1;
+        if (kdrt_scene_set_default_material(scene, &mat) != KDRT_OK) return 1;
         matched++;
     }
     return matched ? 0 : 2;
@@ -346,7 +361,8 @@ void view_opts_usage(FILE *f, unsigned group, const view_opts *o)
               "  --area-samples N         samples per area light, rounded to a square (default 16)\n", f);
     if (group & VO_MATERIALS)
         fputs("  --material NAME:KEY=VALUE[:KEY=VALUE...]  keys: kd, ka, ks, ke (R,G,B), ns,\n"
-              "                           reflect, transparency, ior, illum\n"
+              "                           reflect, transparency, ior, illum; NAME '*' is every\n"
+              "                           material, 'default' the one of triangles without one\n"
               "                           e.g. --material '*:kd=0.7,0.7,0.7:reflect=0.3'\n", f);
     if (group & VO_AA)
         fputs("  --aa off|adaptive|jitter|N   anti-aliasing: none (default), adaptive supersampling,\n"

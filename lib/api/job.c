@@ -62,6 +62,7 @@ struct kdrt_job {
     /* What ctx was prepared from (see ctx_current): copies of the scene's lights and materials. */
     kdrt_light *ctx_lights;
     kdrt_material *ctx_materials;
+    kdrt_material ctx_default_material;
     size_t ctx_light_count, ctx_material_count;
     bool ctx_headlight;
     kdrt__prog_frame frame;
@@ -344,6 +345,7 @@ static bool ctx_current(const kdrt_job *job)
     if (job->ctx.opt.area_light_samples != job->opt.render.area_light_samples) return false;
     if (sc->light_count != job->ctx_light_count || sc->material_count != job->ctx_material_count) return false;
     if (sc->light_count && memcmp(sc->lights, job->ctx_lights, sc->light_count * sizeof *sc->lights)) return false;
+    if (memcmp(&sc->default_material, &job->ctx_default_material, sizeof sc->default_material)) return false;
     return !sc->material_count ||
            !memcmp(sc->materials, job->ctx_materials, sc->material_count * sizeof *sc->materials);
 }
@@ -378,6 +380,7 @@ static kdrt_status prepare_ctx(kdrt_job *job)
     job->ctx_headlight = !job->ctx_lights || !job->ctx_materials ||
                          (sc->light_count == 0 && job->ctx.light_count == 1);
     if (job->ctx_lights && sc->light_count) memcpy(job->ctx_lights, sc->lights, sc->light_count * sizeof *sc->lights);
+    job->ctx_default_material = sc->default_material;
     if (job->ctx_materials && sc->material_count)
         memcpy(job->ctx_materials, sc->materials, sc->material_count * sizeof *sc->materials);
     return KDRT_OK;

@@ -139,6 +139,21 @@ kdrt_status kdrt_scene_set_material(kdrt_scene *scene, uint32_t index, const kdr
     return KDRT_OK;
 }
 
+kdrt_status kdrt_scene_set_default_material(kdrt_scene *scene, const kdrt_material *material)
+{
+    CHECK_ARG(scene && material, "kdrt_scene_set_default_material: NULL scene or material");
+    CHECK_ARG(material_finite(material), "kdrt_scene_set_default_material: NaN or infinite field");
+    scene->default_material = *material;
+    return KDRT_OK;
+}
+
+kdrt_status kdrt_scene_get_default_material(const kdrt_scene *scene, kdrt_material *material)
+{
+    CHECK_ARG(scene && material, "kdrt_scene_get_default_material: NULL scene or material");
+    *material = scene->default_material;
+    return KDRT_OK;
+}
+
 kdrt_status kdrt_scene_add_light(kdrt_scene *scene, const kdrt_light *light, uint32_t *index)
 {
     CHECK_ARG(scene && light, "kdrt_scene_add_light: NULL scene or light");

@@ -89,7 +89,7 @@ static void prepare_light(kdrt__light *pl, const kdrt_light *l)
 kdrt_status kdrt__render_ctx_init(kdrt__render_ctx *ctx)
 {
     const kdrt_scene *s = ctx->scene;
-    kdrt_material_init(&ctx->default_material);
+    ctx->default_material = s->default_material;
     ctx->lights = NULL;
     ctx->emitters = NULL;
     ctx->light_count = ctx->emitter_count = 0;

@@ -41,6 +41,7 @@ kdrt_status kdrt__scene_new(kdrt_scene **out)
     kdrt_scene *s = calloc(1, sizeof *s);
     if (!s) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory allocating a scene");
     kdrt__ref_init(&s->refs);
+    kdrt_material_init(&s->default_material);
     *out = s;
     return KDRT_OK;
 }

@@ -27,6 +27,7 @@ struct kdrt_scene {
 
     size_t material_count, material_capacity;
     kdrt_material *materials;
+    kdrt_material default_material;  /* triangles without a material (kdrt_scene_set_default_material) */
     char **material_names;       /* material_count strings, owned */
 
     size_t light_count, light_capacity;

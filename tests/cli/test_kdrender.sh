@@ -59,6 +59,18 @@ check '[ -z "$(ls "$tmp" | grep -v "^bad.obj$" | grep -v "^out$" | grep -v "^err
 expect 0 "png" -- "$kdrender" "$scene" -o "$tmp/a.png" $small
 check '[ "$(od -An -tx1 -N4 "$tmp/a.png" | tr -d " ")" = "89504e47" ]' "PNG signature"
 check '[ ! -s "$tmp/err" ]' "-q prints nothing"
+# the default material (triangles without one): '*' and 'default' reach it
+printf 'v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nf 1 2 3\nf 1 3 4\n' > "$tmp/bare.obj"
+expect 0 "bare mesh, built-in default material" -- "$kdrender" "$tmp/bare.obj" -o "$tmp/bare0.ppm" $small --background 0,0,0
+expect 0 "bare mesh, --material default:" -- "$kdrender" "$tmp/bare.obj" -o "$tmp/bare1.ppm" $small --background 0,0,0 \
+    --material 'default:kd=0,0,0:ks=0,0,0:ka=0,0,0'
+check '[ "$(tail -c +14 "$tmp/bare1.ppm" | od -An -v -tu1 | tr -s " " "\n" | grep -v "^$" | sort -u)" = 0 ]' \
+    "a black default material renders black"
+check '[ "$(tail -c +14 "$tmp/bare0.ppm" | od -An -v -tu1 | tr -s " " "\n" | grep -v "^$" | sort -u | wc -l)" -gt 1 ]' \
+    "the built-in default material is lit"
+expect 0 "bare mesh, --material '*:'" -- "$kdrender" "$tmp/bare.obj" -o "$tmp/bare2.ppm" $small --background 0,0,0 \
+    --material '*:kd=0,0,0:ks=0,0,0:ka=0,0,0'
+check 'cmp -s "$tmp/bare1.ppm" "$tmp/bare2.ppm"' "'*' includes the default material"
 expect 0 "ppm" -- "$kdrender" "$scene" -o "$tmp/a.ppm" $small
 check '[ "$(head -c 2 "$tmp/a.ppm")" = "P6" ]' "PPM magic"
 expect 0 "pfm, 1 thread static" -- "$kdrender" "$scene" -o "$tmp/t1.pfm" $small --aa adaptive --threads 1 --schedule static

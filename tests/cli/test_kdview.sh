@@ -52,6 +52,14 @@ grep -q "progressive off" "$tmp/moves.txt"; check $? "o toggles progressive rend
 grep -q "^light 1 at" "$tmp/moves.txt" && grep -q "removed light" "$tmp/moves.txt"; check $? "l adds and k removes a light"
 grep -q "kdview keys:" "$tmp/moves.txt"; check $? "h prints the help"
 
+# 2b. p on a mesh without materials: the presets reach the default material
+printf 'v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nf 1 2 3\nf 1 3 4\n' >"$tmp/bare.obj"
+xrun "$kdview" "$tmp/bare.obj" --size 48x32 --out-dir "$tmp/bare" --keys ".p.p." >"$tmp/bare.txt" 2>&1
+check $? "p on a bare mesh exits 0"
+grep -q "surface: matte clay" "$tmp/bare.txt" && grep -q "surface: shiny plastic" "$tmp/bare.txt"
+check $? "p cycles the surfaces of a mesh without materials"
+! cmp -s "$tmp/bare/scene_0001.png" "$tmp/bare/scene_0002.png"; check $? "the preset changed the image"
+
 # 3. the same keys from a file and stdin; --no-save writes nothing
 printf '.4.\n' >"$tmp/keys.txt"
 xrun "$kdview" "$scene" --size 64x48 --out-dir "$tmp/file" --keys-file "$tmp/keys.txt" >"$tmp/file.txt" 2>&1

@@ -115,6 +115,29 @@ def test_materials():
     assert "name='red'" in repr(m)
 
 
+def test_default_material(tmp_path):
+    with kdrt.Scene.from_arrays(QUAD_V, QUAD_F) as scene:
+        assert tuple(scene.default_material.diffuse) == pytest.approx((0.8, 0.8, 0.8))
+        scene.default_material = {"diffuse": (1, 0, 0), "specular": (0, 0, 0)}
+        assert tuple(scene.default_material.diffuse) == (1, 0, 0)
+        with pytest.raises(kdrt.InvalidArgumentError, match="[Nn]a[Nn]"):
+            scene.default_material = kdrt.Material(diffuse=(np.nan, 0, 0))
+        assert tuple(scene.default_material.diffuse) == (1, 0, 0)  # unchanged by the refusal
+        with pytest.raises(TypeError):
+            scene.default_material = "red"
+        # a quad without materials seen from above, lit from above: red only
+        with kdrt.Tree.build(scene) as tree, kdrt.Camera((0.5, 0.5, 2), (0.5, 0.5, 0), (0, 1, 0),
+                                                         40, 8, 8) as cam:
+            img = kdrt.render(tree, cam)
+            assert img[..., 0].max() > 0.1
+            assert img[..., 1].max() == 0 and img[..., 2].max() == 0
+            # not stored in .kdtree files: the loaded scene has the built-in default again
+            path = str(tmp_path / "quad.kdtree")
+            tree.save(path)
+            with kdrt.Tree.load(path) as loaded:
+                assert tuple(loaded.scene.default_material.diffuse) == pytest.approx((0.8, 0.8, 0.8))
+
+
 def test_lights():
     with kdrt.Scene.create() as scene:
         a = scene.add_light(kdrt.Light("point", position=(0, 2, 0), intensity=3))

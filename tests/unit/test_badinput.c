@@ -903,6 +903,10 @@ static void test_null_everywhere(void **state)
     INVALID(kdrt_scene_get_material, scene, 0, NULL);
     INVALID(kdrt_scene_set_material, NULL, 0, &mat);
     INVALID(kdrt_scene_set_material, scene, 0, NULL);
+    INVALID(kdrt_scene_set_default_material, NULL, &mat);
+    INVALID(kdrt_scene_set_default_material, scene, NULL);
+    INVALID(kdrt_scene_get_default_material, NULL, &mat);
+    INVALID(kdrt_scene_get_default_material, scene, NULL);
     INVALID(kdrt_scene_get_light, NULL, 0, &light);
     INVALID(kdrt_scene_get_light, scene, 0, NULL);
     INVALID(kdrt_scene_get_triangle, NULL, 0, f9, NULL);

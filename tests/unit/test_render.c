@@ -205,6 +205,78 @@ static void test_phong_plane(void **state)
     }
 }
 
+/* A plane without a material is shaded with the scene's default material: the same Phong
+ * values as test_phong_plane once the default is set to that test's material, and a job picks
+ * up a changed default at its next restart. */
+static void test_default_material(void **state)
+{
+    (void)state;
+    const float lp[3] = {0.3f, 2.0f, -0.2f}, att[3] = {1, 0, 0};
+    kdrt_scene *s = new_scene();
+    add_rect(s, 1, 0.0f, -100, 100, -100, 100, 1, KDRT_INVALID_ID);
+    kdrt_light l;
+    kdrt_light_init(&l);
+    memcpy(l.position, lp, 12);
+    memcpy(l.color, LCOL, 12);
+    l.intensity = 2.0f;
+    memcpy(l.attenuation, att, 12);
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_tree *t = build(s);
+    kdrt_camera *c = camera(0, 3, 3, 0, 0, 0, 60, 24, 18);
+    kdrt_render_options o;
+    kdrt_render_options_init(&o);
+    o.max_depth = 0;
+    /* a job started with the initial default, to be restarted after the change */
+    kdrt_job_options jo;
+    kdrt_job_options_init(&jo);
+    jo.render = o;
+    kdrt_job *job = NULL;
+    assert_int_equal(kdrt_job_start(t, c, &jo, NULL, NULL, &job), KDRT_OK);
+    assert_int_equal(kdrt_job_wait(job), KDRT_OK);
+
+    kdrt_material m, back;
+    kdrt_material_init(&m);
+    memcpy(m.diffuse, KD, sizeof KD);
+    memcpy(m.specular, KS, sizeof KS);
+    m.shininess = 20.0f;
+    assert_int_equal(kdrt_scene_set_default_material(s, &m), KDRT_OK);
+    assert_int_equal(kdrt_scene_get_default_material(s, &back), KDRT_OK);
+    assert_memory_equal(&m, &back, sizeof m);
+    kdrt_render_stats st;
+    float *img = render(t, c, &o, &st);
+    assert_int_equal(kdrt_job_restart(job, NULL, NULL), KDRT_OK);
+    assert_int_equal(kdrt_job_wait(job), KDRT_OK);
+    float *jimg = malloc(24 * 18 * 3 * sizeof(float));
+    assert_non_null(jimg);
+    assert_int_equal(kdrt_job_copy_image(job, jimg, NULL, NULL), KDRT_OK);
+    assert_memory_equal(img, jimg, 24 * 18 * 3 * sizeof(float));
+    for (uint32_t j = 0; j < 18; j++)
+        for (uint32_t i = 0; i < 24; i++) {
+            double o3[3], d[3], p[3], want[3];
+            pixel_ray(c, i, j, o3, d);
+            double tt = -o3[1] / d[1];
+            for (int k = 0; k < 3; k++) p[k] = o3[k] + tt * d[k];
+            phong_expect(p, o3, lp, att, 2.0f, 20.0f, o.ambient, true, want);
+            const float *got = img + 3 * (j * 24 + i);
+            for (int k = 0; k < 3; k++)
+                if (!near(got[k], want[k], 2e-4))
+                    fail_msg("pixel (%u,%u) ch %d: got %.6f want %.6f", i, j, k, (double)got[k], want[k]);
+        }
+    m.diffuse[0] = NAN;
+    assert_int_equal(kdrt_scene_set_default_material(s, &m), KDRT_ERR_INVALID_ARGUMENT);
+    assert_int_equal(kdrt_scene_set_default_material(NULL, &back), KDRT_ERR_INVALID_ARGUMENT);
+    assert_int_equal(kdrt_scene_set_default_material(s, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    assert_int_equal(kdrt_scene_get_default_material(NULL, &back), KDRT_ERR_INVALID_ARGUMENT);
+    assert_int_equal(kdrt_scene_get_default_material(s, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    assert_int_equal(kdrt_scene_get_default_material(s, &back), KDRT_OK);
+    assert_true(back.diffuse[0] == KD[0]);   /* the rejected material changed nothing */
+    free(jimg);
+    free(img);
+    kdrt_job_destroy(job);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
 /* Fall-off alone: the same point under a light at distance d gets 1/(a + b d + c d^2). */
 static void test_falloff_terms(void **state)
 {
@@ -1001,6 +1073,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_phong_plane),
+        cmocka_unit_test(test_default_material),
         cmocka_unit_test(test_falloff_terms),
         cmocka_unit_test(test_shadow_ambient_only),
         cmocka_unit_test(test_no_self_shadowing_far_away),

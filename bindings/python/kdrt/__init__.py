@@ -511,6 +511,20 @@ class Scene(_Closable):
         m = _as_struct(Material, material, "material")
         _check(_C.kdrt_scene_set_material(self._h, int(index), ctypes.byref(m)))
 
+    @property
+    def default_material(self):
+        """A copy of the material of triangles that have none (every triangle of a scene
+        without materials). Assign a Material or a dict of fields to replace it; it is not
+        stored in .kdtree files."""
+        m = Material()
+        _check(_C.kdrt_scene_get_default_material(self._h, ctypes.byref(m)))
+        return m
+
+    @default_material.setter
+    def default_material(self, material):
+        m = _as_struct(Material, material, "material")
+        _check(_C.kdrt_scene_set_default_material(self._h, ctypes.byref(m)))
+
     def material(self, index):
         """A copy of material `index`, with .name."""
         m = Material()

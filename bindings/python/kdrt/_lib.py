@@ -380,6 +380,8 @@ FUNCTIONS = [
     ("kdrt_scene_get_material", [scene_p, c_uint32, POINTER(kdrt_material)], kdrt_status),
     ("kdrt_scene_material_name", [scene_p, c_uint32], c_char_p),
     ("kdrt_scene_set_material", [scene_p, c_uint32, POINTER(kdrt_material)], kdrt_status),
+    ("kdrt_scene_set_default_material", [scene_p, POINTER(kdrt_material)], kdrt_status),
+    ("kdrt_scene_get_default_material", [scene_p, POINTER(kdrt_material)], kdrt_status),
     ("kdrt_scene_get_light", [scene_p, c_uint32, POINTER(kdrt_light)], kdrt_status),
     ("kdrt_scene_get_triangle", [scene_p, c_uint64, f32p, u32p], kdrt_status),
     ("kdrt_scene_get_arrays", [scene_p, POINTER(f32p), POINTER(u32p)], kdrt_status),
