@@ -150,7 +150,10 @@ static void phong_expect(const double p[3], const double o[3], const float lp[3]
     }
 }
 
-static kdrt_scene *plane_scene(const float lp[3], const float att[3], float intensity, float shininess)
+/* The plane y = 0 under one point light; with_material false: its triangles have no material
+ * (the scene's default material shades them). */
+static kdrt_scene *plane_scene_of(const float lp[3], const float att[3], float intensity, float shininess,
+                                  bool with_material)
 {
     kdrt_scene *s = new_scene();
     kdrt_material m;
@@ -158,7 +161,7 @@ static kdrt_scene *plane_scene(const float lp[3], const float att[3], float inte
     memcpy(m.diffuse, KD, sizeof KD);
     memcpy(m.specular, KS, sizeof KS);
     m.shininess = shininess;
-    uint32_t mat = add_material(s, &m);
+    uint32_t mat = with_material ? add_material(s, &m) : KDRT_INVALID_ID;
     add_rect(s, 1, 0.0f, -100, 100, -100, 100, 1, mat);
     kdrt_light l;
     kdrt_light_init(&l);
@@ -168,6 +171,11 @@ static kdrt_scene *plane_scene(const float lp[3], const float att[3], float inte
     memcpy(l.attenuation, att, 12);
     assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
     return s;
+}
+
+static kdrt_scene *plane_scene(const float lp[3], const float att[3], float intensity, float shininess)
+{
+    return plane_scene_of(lp, att, intensity, shininess, true);
 }
 
 static void test_phong_plane(void **state)
@@ -212,15 +220,7 @@ static void test_default_material(void **state)
 {
     (void)state;
     const float lp[3] = {0.3f, 2.0f, -0.2f}, att[3] = {1, 0, 0};
-    kdrt_scene *s = new_scene();
-    add_rect(s, 1, 0.0f, -100, 100, -100, 100, 1, KDRT_INVALID_ID);
-    kdrt_light l;
-    kdrt_light_init(&l);
-    memcpy(l.position, lp, 12);
-    memcpy(l.color, LCOL, 12);
-    l.intensity = 2.0f;
-    memcpy(l.attenuation, att, 12);
-    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_scene *s = plane_scene_of(lp, att, 2.0f, 20.0f, false);
     kdrt_tree *t = build(s);
     kdrt_camera *c = camera(0, 3, 3, 0, 0, 0, 60, 24, 18);
     kdrt_render_options o;
