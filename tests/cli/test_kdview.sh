@@ -83,7 +83,9 @@ if command -v xdotool >/dev/null 2>&1; then
 "$1" "$2" --size 64x48 --out-dir "$3" --print-camera >"$3.txt" 2>&1 &
 pid=$!
 wid=""
-for i in $(seq 1 100); do
+# Waits are polls with generous limits: under a loaded test run (CI runs the suites in
+# parallel on two cores) the window and the frames can take seconds to appear.
+for i in $(seq 1 600); do
     wid=$(xdotool search --name '^kdview' 2>/dev/null | head -1)
     [ -n "$wid" ] && break
     sleep 0.1
@@ -92,7 +94,11 @@ done
 sleep 0.5
 xdotool windowfocus --sync "$wid"
 xdotool key --delay 300 8 Left z
-sleep 1
+# the first frame and one per key: wait for them to be saved before quitting
+for i in $(seq 1 600); do
+    [ "$(ls "$3" 2>/dev/null | wc -l)" -ge 4 ] && break
+    sleep 0.1
+done
 xdotool key q
 wait $pid
 XEOF
