@@ -24,12 +24,20 @@ kdrt_static = static_library('kdrt_internal', kdrt_sources,
   dependencies: kdrt_deps,
   pic: true)
 
+# Every symbol resolved at link time (a missing dependency is a link error, not a load-time
+# one), except when b_lundef is off: sanitizer builds (make sanitize, make tsan) leave their
+# runtime's symbols to the executable, as clang's -fsanitize=thread requires.
+kdrt_link_args = ['-Wl,--version-script=' + mapfile]
+if get_option('b_lundef')
+  kdrt_link_args += ['-Wl,--no-undefined']
+endif
+
 kdrt_shared = shared_library('kdrt', kdrt_sources,
   include_directories: [inc_public, inc_lib],
   c_args: kdrt_c_args,
   dependencies: kdrt_deps,
   gnu_symbol_visibility: 'hidden',
-  link_args: ['-Wl,--version-script=' + mapfile, '-Wl,--no-undefined'],
+  link_args: kdrt_link_args,
   link_depends: mapfile,
   version: meson.project_version(),
   soversion: kdrt_major,
