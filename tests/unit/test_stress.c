@@ -414,7 +414,13 @@ static void test_determinism_threads(void **state)
     assert_true(img0 && img && jimg);
     for (int i = 0; i < 3; i++) {
         kdrt_tree *t = load_tree("cornell-box/CornellBox-Original.obj", threads[i]);
-        if (!t) skip();
+        if (!t) {   /* no shared scenes: skip without leaking the buffers */
+            free(img0);
+            free(img);
+            free(jimg);
+            free(file0);
+            skip();
+        }
         char path[600];
         snprintf(path, sizeof path, "%s/det-%d.kdtree", kdrt_test_tmpdir(), threads[i]);
         assert_int_equal(kdrt_tree_save(t, path), KDRT_OK);
