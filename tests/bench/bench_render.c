@@ -6,6 +6,7 @@
  *   SCENE: bunny, showcase, dragon-1600k or a path to an OBJ (default: the three named ones,
  *   from $KDRT_SCENES or ../shared/scenes). Scenes without materials (the bunny, the dragon) get
  *   a mirror floor (reflectivity 0.5) under them so that reflection rays are part of the load.
+ *   The camera is fitted to the object's box (not the floor's), as in bench/render.py.
  *   The best of N frames is reported per configuration (the machine may be shared). */
 #include "kdrt.h"
 
@@ -105,8 +106,10 @@ static int bench_scene(const char *name, uint32_t size, int frames, int pmax)
         const float reye[3] = {0.0f, 0.55f * hi[1], 0.95f * hi[2]}, rat[3] = {0.0f, 0.3f * hi[1], 0.0f};
         kdrt_camera_create(reye, rat, up, 60, size, size, &cam);
     } else {
+        /* fitted to the object's own box (lo, hi: read before the floor was added), as
+         * bench/render.py frames it, so that the object fills the view */
         kdrt_camera_create(eye, c, up, 45, size, size, &cam);
-        kdrt_camera_fit_scene(cam, scene);
+        kdrt_camera_fit(cam, lo, hi);
     }
     kdrt_scene_release(scene);
     printf("\n%s: %llu triangles, load %.2f s, build %.2f s, %ux%u\n", name,
