@@ -1,8 +1,10 @@
 /* util.c - allocation helpers, thread counts, clocks. */
 #define _POSIX_C_SOURCE 200809L
+#define _DEFAULT_SOURCE /* madvise, MADV_HUGEPAGE (Linux) */
 #include "core/core.h"
 
 #include <stdlib.h>
+#include <sys/mman.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -26,9 +28,26 @@ void *kdrt__realloc_array(void *p, size_t count, size_t size)
     return realloc(p, bytes ? bytes : 1);
 }
 
+#define HUGE_ALIGN ((size_t)2 << 20)
+#define HUGE_MIN ((size_t)4 << 20)
+
 void *kdrt__aligned_alloc(size_t bytes)
 {
     void *p = NULL;
+    if (bytes >= HUGE_MIN) {
+        /* Large arrays (the tree's nodes, leaf lists and triangle records) on 2 MiB boundaries,
+         * and asked to be backed by transparent huge pages: rays reach them at random, and with
+         * 4 KiB pages a 100 MB tree misses the TLB on most steps. Measured on dragon-1600k
+         * (a driver that builds the tree and traces 512^2 / 256^2 primary rays, 3 alternating
+         * runs each): 2.77 -> 2.84 and 1.85 -> 1.91 Mrays/s, +2-3%, with 98 MB of the process in
+         * AnonHugePages. Where THP is off the advice is ignored. Trees mapped from .kdtree
+         * files are page-cache pages and do not get this. */
+        if (posix_memalign(&p, HUGE_ALIGN, bytes) != 0) return NULL;
+#if defined(MADV_HUGEPAGE)
+        (void)madvise(p, (bytes + HUGE_ALIGN - 1) / HUGE_ALIGN * HUGE_ALIGN, MADV_HUGEPAGE);
+#endif
+        return p;
+    }
     if (posix_memalign(&p, 64, bytes ? bytes : 64) != 0) return NULL;
     return p;
 }
