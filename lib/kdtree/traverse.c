@@ -155,8 +155,9 @@ static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt
  * edge function or a product of them 0, NaN or underflowed) are handed to the one-triangle test;
  * lanes that pass are finished by kdrt__tri_watertight_finish, in leaf order, against the
  * closest t so far: the hit is the one the scalar loop finds. Records are 48 bytes,
- * ax ay az bx | by bz cx cy | cz -, so three loads and two 4x4 transposes give each coordinate
- * of the four triangles in one register. */
+ * ax ay az bx | by bz cx cy | cz -, so two 16-byte loads and one 4-byte load per record, two
+ * 4x4 transposes and one gather of the cz give each coordinate of the four triangles in one
+ * register. Lanes past the leaf's end repeat its first triangle and are masked off. */
 typedef struct wt4 {
     __m128 ox, oy, oz, sx, sy;
     int kz;
