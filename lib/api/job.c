@@ -575,16 +575,15 @@ kdrt_status kdrt_job_copy_image(const kdrt_job *job, float *rgb_out, uint32_t *w
     CHECK_ARG(rgb_out || width || height, "kdrt_job_copy_image: rgb_out, width and height are all NULL");
     if (!readable(job))
         return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: the job is running");
-    if (!rgb_out) {
-        /* the size query: the size of the image a copy would return */
-        if (in_callback != job && !job->have_image)
-            return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: no image reported yet");
-    } else if (in_callback == job) {
-        memcpy(rgb_out, job->report.rgb, (size_t)job->frame.w * job->frame.h * 3 * sizeof(float));
-    } else if (!job->have_image) {
+    if (in_callback != job && !job->have_image)
         return kdrt__fail(KDRT_ERR_INVALID_STATE, "kdrt_job_copy_image: no image reported yet");
+    const size_t bytes = (size_t)job->frame.w * job->frame.h * 3 * sizeof(float);
+    if (!rgb_out) {
+        /* the size query only */
+    } else if (in_callback == job) {
+        memcpy(rgb_out, job->report.rgb, bytes);
     } else if (job->last_image) {
-        memcpy(rgb_out, job->last_image, (size_t)job->frame.w * job->frame.h * 3 * sizeof(float));
+        memcpy(rgb_out, job->last_image, bytes);
     } else {
         /* A frame without a callback skipped the INTERP phases (see launch): the level's image
          * is made now, from the canvas, which the idle job no longer writes. */

@@ -1443,13 +1443,8 @@ class Job(_Closable):
         InvalidStateError while it runs or before its first report."""
         cw, ch = ctypes.c_uint32(), ctypes.c_uint32()
         _check(_C.kdrt_job_copy_image(self._h, None, ctypes.byref(cw), ctypes.byref(ch)))
-        w, h = cw.value, ch.value
-        img = np.empty((h, w, 3), np.float32)
-        _check(_C.kdrt_job_copy_image(self._h, img.ctypes.data, ctypes.byref(cw),
-                                      ctypes.byref(ch)))
-        if (cw.value, ch.value) != (w, h):  # the size cannot change while the job is readable
-            raise InternalError(_lib.ERR_INTERNAL, "Job.image: the job's image changed from "
-                                "%dx%d to %dx%d" % (w, h, cw.value, ch.value))
+        img = np.empty((ch.value, cw.value, 3), np.float32)
+        _check(_C.kdrt_job_copy_image(self._h, img.ctypes.data, None, None))
         return img
 
     @property
