@@ -183,6 +183,15 @@ typedef struct record {
     kdrt_status wait_from_callback, restart_from_callback, copy_from_callback;
 } record;
 
+/* An empty record for a w x h job whose callback cancels at level cancel_at (-1: never). */
+static void record_init(record *r, uint32_t w, uint32_t h, int cancel_at)
+{
+    memset(r, 0, sizeof *r);
+    r->w = w;
+    r->h = h;
+    r->cancel_at = cancel_at;
+}
+
 static int record_cb(void *user, const kdrt_job_progress *p)
 {
     record *r = user;
@@ -238,10 +247,7 @@ static void check_levels(int interpolation)
     float *ref = reference(t, c, &o.render);
 
     record r;
-    memset(&r, 0, sizeof r);
-    r.w = w;
-    r.h = h;
-    r.cancel_at = -1;
+    record_init(&r, w, h, -1);
     kdrt_job *job = NULL;
     assert_int_equal(kdrt_job_start(t, c, &o, record_cb, &r, &job), KDRT_OK);
     assert_int_equal(kdrt_job_wait(job), KDRT_OK);
@@ -477,10 +483,7 @@ static void test_cancel_from_callback(void **state)
             kdrt_job_options_init(&o);
             o.render.threads = threads;
             record r;
-            memset(&r, 0, sizeof r);
-            r.w = w;
-            r.h = h;
-            r.cancel_at = at;
+            record_init(&r, w, h, at);
             kdrt_job *job = NULL;
             assert_int_equal(kdrt_job_start(t, c, &o, record_cb, &r, &job), KDRT_OK);
             assert_int_equal(kdrt_job_wait(job), KDRT_ERR_CANCELLED);
@@ -620,9 +623,7 @@ static void test_bunny_interpolation(void **state)
     float *ref = reference(t, c, &o.render);
     record r[2];
     for (int m = 0; m < 2; m++) {
-        memset(&r[m], 0, sizeof r[m]);
-        r[m].w = r[m].h = 128;
-        r[m].cancel_at = -1;
+        record_init(&r[m], 128, 128, -1);
         o.interpolation = m;
         kdrt_job *job = NULL;
         assert_int_equal(kdrt_job_start(t, c, &o, record_cb, &r[m], &job), KDRT_OK);
@@ -666,10 +667,7 @@ static void test_interpolation_on_demand(void **state)
             o.render.threads = threads;
             o.interpolation = m;
             record r;
-            memset(&r, 0, sizeof r);
-            r.w = w;
-            r.h = h;
-            r.cancel_at = -1;
+            record_init(&r, w, h, -1);
             kdrt_job *job = NULL;
             assert_int_equal(kdrt_job_start(t, c, &o, record_cb, &r, &job), KDRT_OK);
             assert_int_equal(kdrt_job_wait(job), KDRT_OK);

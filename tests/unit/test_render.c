@@ -178,6 +178,27 @@ static kdrt_scene *plane_scene(const float lp[3], const float att[3], float inte
     return plane_scene_of(lp, att, intensity, shininess, true);
 }
 
+/* Every pixel of a w x h render of the plane scene through c matches the Phong formula. */
+static void check_phong_image(const float *img, const kdrt_camera *c, uint32_t w, uint32_t h,
+                              const float lp[3], const float att[3], float intensity,
+                              float shininess, const float ambient[3])
+{
+    for (uint32_t j = 0; j < h; j++)
+        for (uint32_t i = 0; i < w; i++) {
+            double o3[3], d[3], p[3], want[3];
+            pixel_ray(c, i, j, o3, d);
+            double tt = -o3[1] / d[1];
+            for (int k = 0; k < 3; k++) p[k] = o3[k] + tt * d[k];
+            phong_expect(p, o3, lp, att, intensity, shininess, ambient, true, want);
+            const float *got = img + 3 * (j * w + i);
+            for (int k = 0; k < 3; k++)
+                if (!near(got[k], want[k], 2e-4))
+                    fail_msg("attenuation (%g, %g, %g) pixel (%u,%u) ch %d: got %.6f want %.6f",
+                             (double)att[0], (double)att[1], (double)att[2], i, j, k,
+                             (double)got[k], want[k]);
+        }
+}
+
 static void test_phong_plane(void **state)
 {
     (void)state;
@@ -193,20 +214,7 @@ static void test_phong_plane(void **state)
         float *img = render(t, c, &o, &st);
         assert_int_equal(st.primary_rays, 48 * 36);
         assert_int_equal(st.shadow_rays, 48 * 36);   /* the light is above every point */
-        for (uint32_t j = 0; j < 36; j++)
-            for (uint32_t i = 0; i < 48; i++) {
-                double o3[3], d[3], p[3], want[3];
-                pixel_ray(c, i, j, o3, d);
-                double tt = -o3[1] / d[1];
-                for (int k = 0; k < 3; k++) p[k] = o3[k] + tt * d[k];
-                phong_expect(p, o3, lp, atts[a], 2.0f, 20.0f, o.ambient, true, want);
-                const float *got = img + 3 * (j * 48 + i);
-                for (int k = 0; k < 3; k++)
-                    if (!near(got[k], want[k], 2e-4)) {
-                        fail_msg("attenuation %d pixel (%u,%u) ch %d: got %.6f want %.6f", a, i, j, k,
-                                 (double)got[k], want[k]);
-                    }
-            }
+        check_phong_image(img, c, 48, 36, lp, atts[a], 2.0f, 20.0f, o.ambient);
         free(img);
         kdrt_camera_release(c);
         kdrt_tree_release(t);
@@ -250,18 +258,7 @@ static void test_default_material(void **state)
     assert_non_null(jimg);
     assert_int_equal(kdrt_job_copy_image(job, jimg, NULL, NULL), KDRT_OK);
     assert_memory_equal(img, jimg, 24 * 18 * 3 * sizeof(float));
-    for (uint32_t j = 0; j < 18; j++)
-        for (uint32_t i = 0; i < 24; i++) {
-            double o3[3], d[3], p[3], want[3];
-            pixel_ray(c, i, j, o3, d);
-            double tt = -o3[1] / d[1];
-            for (int k = 0; k < 3; k++) p[k] = o3[k] + tt * d[k];
-            phong_expect(p, o3, lp, att, 2.0f, 20.0f, o.ambient, true, want);
-            const float *got = img + 3 * (j * 24 + i);
-            for (int k = 0; k < 3; k++)
-                if (!near(got[k], want[k], 2e-4))
-                    fail_msg("pixel (%u,%u) ch %d: got %.6f want %.6f", i, j, k, (double)got[k], want[k]);
-        }
+    check_phong_image(img, c, 24, 18, lp, att, 2.0f, 20.0f, o.ambient);
     m.diffuse[0] = NAN;
     assert_int_equal(kdrt_scene_set_default_material(s, &m), KDRT_ERR_INVALID_ARGUMENT);
     assert_int_equal(kdrt_scene_set_default_material(NULL, &back), KDRT_ERR_INVALID_ARGUMENT);
