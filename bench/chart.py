@@ -33,6 +33,14 @@ STYLE = {
 }
 
 
+def _save(fig, imgdir, name):
+    """Lay out, write imgdir/name (PNG, 110 dpi), close the figure; returns the path."""
+    fig.tight_layout()
+    path = os.path.join(imgdir, name)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
 def load_results(results_dir):
     docs = {}
     for path in sorted(glob.glob(os.path.join(results_dir, "*.json"))):
@@ -105,11 +113,7 @@ def speed_vs_accuracy(docs, imgdir):
             bbox=dict(facecolor="white", alpha=0.7, lw=0))
     fig.suptitle("libkdrt: image error against a uniform 16×16 reference vs cost (%s, commit %s)"
                  % (acc[0]["date"][:10], acc[0]["git"]["commit"][:8]), fontsize=11)
-    fig.tight_layout()
-    path = os.path.join(imgdir, "speed_vs_accuracy.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, imgdir, "speed_vs_accuracy.png")
 
 
 def _embree_by_scene(docs):
@@ -189,11 +193,7 @@ def scaling_scene_size(docs, imgdir):
     ax.set_ylabel("µs per closest-hit ray, 1 thread (median, min-max)")
     ax.set_title("Time per ray against scene size", fontsize=10)
     ax.grid(True, which="both", alpha=0.25)
-    fig.tight_layout()
-    path = os.path.join(imgdir, "scaling_scene_size.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, imgdir, "scaling_scene_size.png")
 
 
 def thread_scaling(docs, imgdir):
@@ -241,11 +241,7 @@ def thread_scaling(docs, imgdir):
         fontsize=10)
     ax.legend(fontsize=8, ncol=3)
     ax.grid(True, axis="y", alpha=0.25)
-    fig.tight_layout()
-    path = os.path.join(imgdir, "thread_scaling.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, imgdir, "thread_scaling.png")
 
 
 def draw_all(results_dir, imgdir):
