@@ -30,6 +30,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
 
 SCHEDULES = ["static", "dynamic", "guided"]
+# After kdrt_render() libgomp's idle threads spin for about 15 ms before they sleep; a job frame
+# started at once shares the cores with them (up to 1.6x slower on 2 cores). A viewer runs only
+# jobs, so each one-shot render is followed by this pause before the next job frame.
+OMP_IDLE_S = 0.05
 
 
 def rays_of(st):
@@ -80,10 +84,12 @@ def progressive_scaling(kdrt, tree, camera, a):
             for _ in range(a.warmup):
                 job.frame()
                 kdrt.render(tree, camera, threads=p)
+                time.sleep(OMP_IDLE_S)
             for _ in range(a.runs):  # job frame and one-shot render alternate
                 frames.append(job.frame())
                 _, st = kdrt.render(tree, camera, return_stats=True, threads=p)
                 oneshot.append(st.seconds)
+                time.sleep(OMP_IDLE_S)
         levels = []
         for i, lv in enumerate(frames[0]["levels"]):
             secs = [f["levels"][i]["seconds"] for f in frames]

@@ -62,6 +62,17 @@ static double load_average(void)
     return l;
 }
 
+/* After a parallel region libgomp's idle threads spin before they sleep (GOMP_SPINCOUNT,
+ * about 15 ms of a core here when OMP_WAIT_POLICY is unset): a job started at once shares the
+ * two cores with them, and its frame took up to 1.6x as long, with the spinning counted in its
+ * CPU time. The job would never meet them in a viewer, which runs only jobs; so the one-shot
+ * render gets its time, then the pool goes idle before the job is timed. */
+static void omp_idle(void)
+{
+    struct timespec ts = {0, 50 * 1000 * 1000};
+    nanosleep(&ts, NULL);
+}
+
 static int noop_cb(void *user, const kdrt_job_progress *p)
 {
     (void)user;
@@ -229,6 +240,7 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
         if (kdrt_render(tree, cam, &o.render, ref, &rst) != KDRT_OK) return 1;
         c1[i] = cpu_now() - c0;
         t[i] = rst.seconds;
+        omp_idle();
         c0 = cpu_now();
         if (kdrt_job_restart(job, cam, NULL) != KDRT_OK) return 1;
         if (kdrt_job_wait(job) != KDRT_OK) return 1;
