@@ -100,15 +100,6 @@ struct kdrt_job {
  * callback are refused instead of deadlocking). */
 static __thread const kdrt_job *in_callback;
 
-static bool tree_intersect(const void *ctx, const kdrt_ray *ray, kdrt_hit *hit)
-{
-    return kdrt__intersect((const kdrt_tree *)ctx, ray, hit) != 0;
-}
-
-static bool tree_occluded(const void *ctx, const kdrt_ray *ray)
-{
-    return kdrt__occluded((const kdrt_tree *)ctx, ray) != 0;
-}
 
 void kdrt_job_options_init(kdrt_job_options *o)
 {
@@ -361,9 +352,7 @@ static kdrt_status prepare_ctx(kdrt_job *job)
     job->ctx_ready = false;
     memset(&job->ctx, 0, sizeof job->ctx);
     job->ctx.scene = job->tree->scene;
-    job->ctx.accel.ctx = job->tree;
-    job->ctx.accel.intersect = tree_intersect;
-    job->ctx.accel.occluded = tree_occluded;
+    job->ctx.accel = kdrt__tree_accel(job->tree);
     job->ctx.camera = job->camera;
     job->ctx.opt = job->opt.render;
     kdrt_status s = kdrt__render_ctx_init(&job->ctx);

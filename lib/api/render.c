@@ -63,6 +63,22 @@ static bool tree_occluded(const void *ctx, const kdrt_ray *ray)
     return kdrt__occluded((const kdrt_tree *)ctx, ray) != 0;
 }
 
+static int tree_intersect4(const void *ctx, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+{
+    return kdrt__intersect4((const kdrt_tree *)ctx, rays, lanes, hits);
+}
+
+static int tree_occluded4(const void *ctx, const kdrt_ray *rays, int lanes)
+{
+    return kdrt__occluded4((const kdrt_tree *)ctx, rays, lanes);
+}
+
+kdrt__accel kdrt__tree_accel(const kdrt_tree *tree)
+{
+    kdrt__accel a = {tree, tree_intersect, tree_occluded, tree_intersect4, tree_occluded4};
+    return a;
+}
+
 static kdrt_status render(const char *fn, const kdrt_tree *tree, const kdrt_camera *camera,
                           const kdrt_render_options *options, uint32_t x0, uint32_t y0, uint32_t w,
                           uint32_t h, float *rgb_out, kdrt_render_stats *stats)
@@ -84,9 +100,7 @@ static kdrt_status render(const char *fn, const kdrt_tree *tree, const kdrt_came
     kdrt__render_ctx ctx;
     memset(&ctx, 0, sizeof ctx);
     ctx.scene = tree->scene;
-    ctx.accel.ctx = tree;
-    ctx.accel.intersect = tree_intersect;
-    ctx.accel.occluded = tree_occluded;
+    ctx.accel = kdrt__tree_accel(tree);
     ctx.camera = *camera;
     ctx.opt = *options;
     s = kdrt__render_ctx_init(&ctx);

@@ -262,6 +262,87 @@ static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, co
 }
 #endif
 
+#if KDRT__LEAF4
+/* The four-triangle test turned around for packets: one triangle against four rays (one per
+ * lane) that share the dominant axis kz. Each lane runs the float operations of leaf4's lane for
+ * this triangle (edges4 with the ray's own constants), decides as leaf4 does and finishes with
+ * the same functions, triangle after triangle in leaf order against its own best t, so its hit is
+ * the one leaf4 (and the one-triangle loop) finds for that ray. Returns the lanes that found a
+ * hit (any: they stop). */
+static inline void wt4_lanes(wt4 *p, const wt4 *q, int valid)
+{
+    float v[5][4];
+    for (int i = 0; i < 4; i++) {
+        const wt4 *l = &q[(valid >> i) & 1 ? i : __builtin_ctz((unsigned)valid)];
+        v[0][i] = _mm_cvtss_f32(l->ox);
+        v[1][i] = _mm_cvtss_f32(l->oy);
+        v[2][i] = _mm_cvtss_f32(l->oz);
+        v[3][i] = _mm_cvtss_f32(l->sx);
+        v[4][i] = _mm_cvtss_f32(l->sy);
+    }
+    p->ox = _mm_loadu_ps(v[0]);
+    p->oy = _mm_loadu_ps(v[1]);
+    p->oz = _mm_loadu_ps(v[2]);
+    p->sx = _mm_loadu_ps(v[3]);
+    p->sy = _mm_loadu_ps(v[4]);
+    p->kz = q[__builtin_ctz((unsigned)valid)].kz;
+}
+
+static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tris, const uint32_t *ids,
+                                                            uint32_t count, const kdrt__wt_ray *tr,
+                                                            const wt4 *qp, int m, const int any,
+                                                            const kdrt_ray *rays, float *best_t,
+                                                            float *best_u, float *best_v,
+                                                            uint32_t *best_prim)
+{
+    const __m128 abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
+    int found = 0;
+    for (uint32_t j = 0; j < count && m; j++) {
+        const float *p = tris[ids[j]].data;
+        __m128 c[9];
+        for (int k = 0; k < 9; k++) c[k] = _mm_set1_ps(p[k]);
+        __m128 U, V, W;
+        switch (qp->kz) {
+        case 0: edges4(c, qp, 1, 2, 0, &U, &V, &W); break;
+        case 1: edges4(c, qp, 2, 0, 1, &U, &V, &W); break;
+        default: edges4(c, qp, 0, 1, 2, &U, &V, &W); break;
+        }
+        const __m128 UV = _mm_mul_ps(U, V);
+        const int reject = _mm_movemask_ps(_mm_cmplt_ps(UV, _mm_setzero_ps()));
+        const int common = _mm_movemask_ps(_mm_cmpgt_ps(_mm_and_ps(_mm_mul_ps(UV, W), abs_mask), _mm_setzero_ps()));
+        const int sign_differs = _mm_movemask_ps(_mm_xor_ps(U, W));
+        const int pass = m & ~reject & common & ~sign_differs;
+        const int exact = m & ~reject & ~common;
+        int h = pass | exact;
+        if (KDRT__LIKELY(h == 0)) continue;
+        float Us[4], Vs[4], Ws[4];
+        _mm_storeu_ps(Us, U);
+        _mm_storeu_ps(Vs, V);
+        _mm_storeu_ps(Ws, W);
+        while (h) {
+            const int l = __builtin_ctz((unsigned)h);
+            h &= h - 1;
+            float t, u, v;
+            const int hit = (exact >> l) & 1
+                                ? kdrt__tri_hit_watertight(&tris[ids[j]], &tr[l], rays[l].tnear, best_t[l], &t, &u, &v)
+                                : kdrt__tri_watertight_finish(p, &tr[l], Us[l], Vs[l], Ws[l], rays[l].tnear,
+                                                              best_t[l], &t, &u, &v);
+            if (!hit) continue;
+            found |= 1 << l;
+            if (any) {
+                m &= ~(1 << l);
+                continue;
+            }
+            best_t[l] = t;
+            best_u[l] = u;
+            best_v[l] = v;
+            best_prim[l] = ids[j];
+        }
+    }
+    return found;
+}
+#endif
+
 /* Exhaustive loop over every triangle, used only if the tree is deeper than the stack. */
 static int brute_force(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test, int any,
                        const kdrt__wt_ray *r, float tnear, float tfar, kdrt_hit *hit)
@@ -408,6 +489,234 @@ done:
     return 1;
 }
 
+#if KDRT__LEAF4
+/* Four rays walked together (Wald's packet traversal, thesis sec. 7.2.3 / "Interactive rendering
+ * with coherent ray tracing", 2001), each ray visiting exactly the nodes and leaves, in exactly
+ * the order, that its own walk above visits, with the same float operations per ray (one ray
+ * per SSE lane), so every ray gets the hit traverse() gives it, bit for bit, ties included.
+ * The rays must share the direction signs (then near and far children are the same for all);
+ * otherwise, or if the stack overflows, each ray is walked alone.
+ *
+ * Per node, lane by lane: F = the ray enters beyond the plane (traverse() goes far), N = it
+ * leaves before it (near), B = both. The packet goes near with N | B and keeps far for F | B: a
+ * stack entry with F lanes resumed unconditionally (traverse() went there without a stack
+ * entry) and B lanes resumed, as in traverse(), only if they enter the cell no later than their
+ * best t. Lanes headed for an empty leaf drop out at once (visiting it does nothing), and B lanes
+ * update tmin or tmax as traverse() does when it skips that leaf. Leaves run leaf4 once per
+ * active lane, against that lane's best t. */
+typedef struct packet_entry {
+    __m128 tmin, tmax;
+    uint32_t node;
+    int cond, uncond;   /* lane masks */
+} packet_entry;
+
+static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree, const int any,
+                                                           const kdrt_ray *rays, int lanes,
+                                                           kdrt_hit *hits)
+{
+    const kdrt__tri *tris = tree->tris;
+    if (tree->node_count == 0 || tree->triangle_count == 0 || !lanes) return 0;
+    /* ray_setup_init for the four rays at once, one ray per lane: the same operations in the
+     * same order (its axes' lanes become registers here, its horizontal max / min a fixed
+     * sequence of the same max / min), so every lane gets the values of the one-ray setup. Idle
+     * lanes read the first active ray. */
+    const kdrt_ray *rp[4];
+    for (int i = 0; i < 4; i++) rp[i] = (lanes >> i) & 1 ? &rays[i] : &rays[__builtin_ctz((unsigned)lanes)];
+    __m128 O[3], D[3], TNEAR, TFAR;
+    O[0] = _mm_loadu_ps(rp[0]->org);
+    O[1] = _mm_loadu_ps(rp[1]->org);
+    O[2] = _mm_loadu_ps(rp[2]->org);
+    TNEAR = _mm_loadu_ps(rp[3]->org);
+    _MM_TRANSPOSE4_PS(O[0], O[1], O[2], TNEAR);   /* org x, y, z and tnear per lane */
+    D[0] = _mm_loadu_ps(rp[0]->dir);
+    D[1] = _mm_loadu_ps(rp[1]->dir);
+    D[2] = _mm_loadu_ps(rp[2]->dir);
+    TFAR = _mm_loadu_ps(rp[3]->dir);
+    _MM_TRANSPOSE4_PS(D[0], D[1], D[2], TFAR);
+    const __m128 absm = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
+    const __m128 inf = _mm_set1_ps(INFINITY), zero = _mm_setzero_ps();
+    const __m128 om = _mm_add_ps(_mm_add_ps(_mm_and_ps(O[0], absm), _mm_and_ps(O[1], absm)), _mm_and_ps(O[2], absm));
+    const __m128 dm = _mm_add_ps(_mm_add_ps(_mm_and_ps(D[0], absm), _mm_and_ps(D[1], absm)), _mm_and_ps(D[2], absm));
+    int valid = lanes & _mm_movemask_ps(_mm_and_ps(_mm_and_ps(_mm_cmplt_ps(om, inf), _mm_cmpgt_ps(dm, zero)),
+                                                   _mm_and_ps(_mm_cmplt_ps(dm, inf), _mm_cmple_ps(TNEAR, TFAR))));
+    __m128 INV[3], SL[3], T0[3], T1[3];
+    uint32_t sign[3];
+    for (int a = 0; a < 3; a++) {
+        const __m128 LO = _mm_set1_ps(tree->bounds_min[a]), HI = _mm_set1_ps(tree->bounds_max[a]);
+        const __m128 par = _mm_cmpeq_ps(D[a], zero);
+        valid &= ~_mm_movemask_ps(_mm_and_ps(par, _mm_or_ps(_mm_cmplt_ps(O[a], LO), _mm_cmpgt_ps(O[a], HI))));
+        INV[a] = _mm_div_ps(_mm_set1_ps(1.0f), D[a]);
+        const __m128 M = _mm_max_ps(_mm_max_ps(_mm_and_ps(O[a], absm), _mm_and_ps(LO, absm)), _mm_and_ps(HI, absm));
+        SL[a] = _mm_andnot_ps(par, _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(8.0f * FLT_EPSILON), M), _mm_and_ps(INV[a], absm)));
+        const __m128 TA = _mm_mul_ps(_mm_sub_ps(LO, O[a]), INV[a]), TB = _mm_mul_ps(_mm_sub_ps(HI, O[a]), INV[a]);
+        __m128 TN = _mm_sub_ps(_mm_min_ps(TA, TB), SL[a]), TF = _mm_add_ps(_mm_max_ps(TB, TA), SL[a]);
+        TN = _mm_or_ps(_mm_and_ps(par, _mm_set1_ps(-INFINITY)), _mm_andnot_ps(par, TN));
+        TF = _mm_or_ps(_mm_and_ps(par, inf), _mm_andnot_ps(par, TF));
+        T0[a] = _mm_max_ps(TN, TNEAR);
+        T1[a] = _mm_min_ps(TF, TFAR);
+        sign[a] = (uint32_t)_mm_movemask_ps(D[a]);   /* sign bits, -0 included */
+    }
+    /* the one-ray setup's fourth lane, a parallel slab that holds the origin */
+    const __m128 T0w = _mm_max_ps(_mm_set1_ps(-INFINITY), TNEAR), T1w = _mm_min_ps(inf, TFAR);
+    __m128 TMIN = _mm_max_ps(_mm_max_ps(T0[0], T0[1]), _mm_max_ps(T0[2], T0w));
+    __m128 TMAX = _mm_min_ps(_mm_min_ps(T1[0], T1[1]), _mm_min_ps(T1[2], T1w));
+    valid &= _mm_movemask_ps(_mm_cmple_ps(TMIN, TMAX));
+    if (!valid) return 0;
+    for (int a = 0; a < 3; a++) {
+        /* the near child is the same for every lane only if they share the direction's signs */
+        const uint32_t neg = sign[a] & (uint32_t)valid;
+        if (neg != 0 && neg != (uint32_t)valid) return -1;
+        sign[a] = neg != 0;
+    }
+    kdrt__wt_ray tr[4];
+    wt4 q[4];
+    float best_t[4], best_u[4] = {0, 0, 0, 0}, best_v[4] = {0, 0, 0, 0};
+    uint32_t best_prim[4] = {KDRT_INVALID_ID, KDRT_INVALID_ID, KDRT_INVALID_ID, KDRT_INVALID_ID};
+    _mm_storeu_ps(best_t, TFAR);
+    bool same_kz = true;
+    int kz0 = -1;
+    for (int i = 0; i < 4; i++) {
+        if (!((valid >> i) & 1)) continue;
+        kdrt__wt_ray_init(&tr[i], rays[i].org, rays[i].dir);
+        wt4_init(&q[i], &tr[i]);
+        if (kz0 < 0) kz0 = q[i].kz;
+        same_kz = same_kz && q[i].kz == kz0;
+    }
+    wt4 qp;
+    if (same_kz) wt4_lanes(&qp, q, valid);
+    const kdrt__node *nodes = tree->nodes;
+    const uint32_t *refs = tree->leaf_refs;
+    packet_entry stack[KDRT__TRAVERSE_STACK];
+    int sp = 0, done = 0;   /* done: any-hit lanes that found their hit */
+    uint32_t idx = 0;
+    int m = valid;
+
+    for (;;) {
+        kdrt__node n = nodes[idx];
+        uint32_t axis = n.bits & 3u;
+        while (axis != KDRT__NODE_LEAF) {
+            const __m128 TS = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(n.word.split), O[axis]), INV[axis]);
+            const uint32_t first = n.bits >> 2;
+            const uint32_t near = first + sign[axis], far = first + (sign[axis] ^ 1u);
+            const int F = m & _mm_movemask_ps(_mm_cmplt_ps(TS, _mm_sub_ps(TMIN, SL[axis])));
+            const int N = m & ~F & _mm_movemask_ps(_mm_cmpgt_ps(TS, _mm_add_ps(TMAX, SL[axis])));
+            const int B = m & ~F & ~N;
+            if (KDRT__LIKELY(!B)) {
+                /* every lane on one side: intervals unchanged; an empty leaf is visited as
+                 * traverse() visits it (it does nothing) */
+                if (!F) {
+                    idx = near;
+                } else if (!N) {
+                    idx = far;
+                } else {
+                    if (KDRT__UNLIKELY(sp == KDRT__TRAVERSE_STACK)) return -1;
+                    stack[sp].node = far;
+                    stack[sp].tmin = TMIN;
+                    stack[sp].tmax = TMAX;
+                    stack[sp].cond = 0;
+                    stack[sp].uncond = F;
+                    sp++;
+                    m = N;
+                    idx = near;
+                }
+                n = nodes[idx];
+                axis = n.bits & 3u;
+                continue;
+            }
+            const bool near_empty = is_empty_leaf(nodes[near]), far_empty = is_empty_leaf(nodes[far]);
+            /* all-ones in the B lanes */
+            const __m128 BM = _mm_castsi128_ps(_mm_cmpgt_epi32(
+                _mm_and_si128(_mm_set1_epi32(B), _mm_setr_epi32(1, 2, 4, 8)), _mm_setzero_si128()));
+            const __m128 far_tmin = _mm_or_ps(_mm_and_ps(BM, _mm_max_ps(_mm_sub_ps(TS, SL[axis]), TMIN)),
+                                              _mm_andnot_ps(BM, TMIN));
+            const int go_near = near_empty ? 0 : N | B;
+            const int go_far = far_empty ? 0 : F | B;
+            if (go_near && go_far) {
+                if (KDRT__UNLIKELY(sp == KDRT__TRAVERSE_STACK)) return -1;
+                stack[sp].node = far;
+                stack[sp].tmin = far_tmin;
+                stack[sp].tmax = TMAX;
+                stack[sp].cond = B;
+                stack[sp].uncond = F;
+                sp++;
+            }
+            if (go_near) {
+                const __m128 HI = _mm_add_ps(TS, SL[axis]);
+                TMAX = _mm_or_ps(_mm_and_ps(BM, _mm_min_ps(HI, TMAX)), _mm_andnot_ps(BM, TMAX));
+                m = go_near;
+                idx = near;
+            } else if (go_far) {
+                TMIN = far_tmin;
+                m = go_far;
+                idx = far;
+            } else {
+                m = 0;
+                break;   /* every lane reached an empty leaf */
+            }
+            n = nodes[idx];
+            axis = n.bits & 3u;
+        }
+
+        if (m) {
+            const uint32_t count = n.word.prim_count;
+            const uint32_t *leaf = refs + (n.bits >> 2);
+            if (same_kz && (m & (m - 1))) {   /* two lanes or more */
+                const int h = leaf_rays4(tris, leaf, count, tr, &qp, m, any, rays, best_t, best_u, best_v, best_prim);
+                if (any && h) {
+                    done |= h;
+                    for (int i = 0; i < 4; i++)
+                        if ((h >> i) & 1) best_prim[i] = 0;   /* any hit: only "hit" matters */
+                }
+            } else for (int lm = m; lm; lm &= lm - 1) {
+                const int l = __builtin_ctz((unsigned)lm);
+                for (uint32_t i = 0; i < count; i += 4) {
+                    const uint32_t k = count - i < 4 ? count - i : 4;
+                    if (leaf4(tris, leaf + i, k, &tr[l], &q[l], any, rays[l].tnear, &best_t[l],
+                              &best_u[l], &best_v[l], &best_prim[l]) && any) {
+                        done |= 1 << l;
+                        best_prim[l] = 0;   /* any hit: only "hit" matters */
+                        break;
+                    }
+                }
+            }
+        }
+        /* Next entry with a lane to resume: the F lanes, and the B lanes that enter the cell no
+         * later than their best t (any hit: all of them), minus finished any-hit lanes. */
+        for (;;) {
+            if (sp == 0) goto finished;
+            sp--;
+            int resume = stack[sp].uncond | stack[sp].cond;
+            if (!any)
+                resume &= ~(stack[sp].cond & _mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(best_t), stack[sp].tmin)));
+            resume &= ~done;
+            if (resume) {
+                m = resume;
+                break;
+            }
+        }
+        idx = stack[sp].node;
+        TMIN = stack[sp].tmin;
+        TMAX = stack[sp].tmax;
+    }
+finished:
+    {
+        int found = 0;
+        for (int i = 0; i < 4; i++) {
+            if (!((lanes >> i) & 1)) continue;
+            if (best_prim[i] == KDRT_INVALID_ID) continue;
+            found |= 1 << i;
+            if (!any) {
+                hits[i].t = best_t[i];
+                hits[i].u = best_u[i];
+                hits[i].v = best_v[i];
+                hits[i].prim = best_prim[i];
+            }
+        }
+        return found;
+    }
+}
+#endif
+
 static inline void set_miss(kdrt_hit *hit)
 {
     hit->t = INFINITY;
@@ -442,4 +751,36 @@ int kdrt__occluded_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_
 {
     return test == KDRT__TRI_WALD ? traverse(tree, tris, KDRT__TRI_WALD, 1, ray, NULL)
                                   : traverse(tree, tris, KDRT__TRI_WATERTIGHT, 1, ray, NULL);
+}
+
+int kdrt__intersect4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+{
+    int found = -1;
+#if KDRT__LEAF4
+    found = traverse4(tree, 0, rays, lanes, hits);
+#endif
+    if (found < 0) {   /* mixed direction signs or a stack overflow: one ray at a time */
+        found = 0;
+        for (int i = 0; i < 4; i++)
+            if ((lanes >> i) & 1 && traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 0, &rays[i], &hits[i]))
+                found |= 1 << i;
+    }
+    for (int i = 0; i < 4; i++)
+        if ((lanes >> i) & 1 && !((found >> i) & 1)) set_miss(&hits[i]);
+    return found;
+}
+
+int kdrt__occluded4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
+{
+    int found = -1;
+#if KDRT__LEAF4
+    found = traverse4(tree, 1, rays, lanes, NULL);
+#endif
+    if (found < 0) {
+        found = 0;
+        for (int i = 0; i < 4; i++)
+            if ((lanes >> i) & 1 && traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 1, &rays[i], NULL))
+                found |= 1 << i;
+    }
+    return found;
 }

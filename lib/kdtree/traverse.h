@@ -21,6 +21,13 @@ int kdrt__intersect(const kdrt_tree *tree, const kdrt_ray *ray, kdrt_hit *hit);
 /* 1 when some triangle is hit in [ray->tnear, ray->tfar]. */
 int kdrt__occluded(const kdrt_tree *tree, const kdrt_ray *ray);
 
+/* Four rays at once (a packet): the lanes set in `lanes` (bit i: rays[i]) get exactly the
+ * result kdrt__intersect / kdrt__occluded gives each alone. Returns the mask of lanes with a hit;
+ * intersect4 fills hits[i] of every lane in `lanes` (misses as above). Fastest when the rays
+ * are coherent and share their direction signs (otherwise they are traced one by one). */
+int kdrt__intersect4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
+int kdrt__occluded4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes);
+
 /* The same with a caller-supplied record array built by kdrt__tris_build_as(tree->scene, test),
  * so the benchmark and the tests can compare the triangle tests on one tree. */
 int kdrt__intersect_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,

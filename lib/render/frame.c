@@ -55,16 +55,38 @@ static void tile_run(const pass *p, uint32_t tile, float *buf, kdrt__counters *c
     uint32_t lx = tx * t->size, ly = ty * t->size;   /* relative to the grid */
     uint32_t tw = t->w - lx < t->size ? t->w - lx : t->size;
     uint32_t th = t->h - ly < t->size ? t->h - ly : t->size;
-    for (uint32_t j = 0; j < th; j++)
+    if (p->kind != PASS_ADAPTIVE) {
+        /* 2 x 2 blocks of grid points, traced as packets of four rays */
+        for (uint32_t j = 0; j < th; j += 2)
+            for (uint32_t i = 0; i < tw; i += 2) {
+                uint32_t gx[4], gy[4];
+                float x[4], y[4], rgb[12];
+                int lanes = 0;
+                for (uint32_t k = 0; k < 4; k++) {
+                    uint32_t di = k & 1u, dj = k >> 1;
+                    gx[k] = t->x0 + lx + i + di;
+                    gy[k] = t->y0 + ly + j + dj;
+                    x[k] = (float)gx[k];
+                    y[k] = (float)gy[k];
+                    if (i + di < tw && j + dj < th) lanes |= 1 << k;
+                }
+                if (p->kind == PASS_PIXELS) {
+                    kdrt__sample_pixels4(p->ctx, gx, gy, lanes, rgb, counters);
+                } else {
+                    counters->primary += kdrt__lane_count(lanes);
+                    kdrt__trace_camera4(p->ctx, x, y, lanes, rgb, counters);
+                }
+                for (uint32_t k = 0; k < 4; k++)
+                    if ((lanes >> k) & 1)
+                        kdrt__v3_copy(buf + 3 * ((size_t)(j + (k >> 1)) * tw + i + (k & 1u)), rgb + 3 * k);
+            }
+    } else for (uint32_t j = 0; j < th; j++)
         for (uint32_t i = 0; i < tw; i++) {
             uint32_t gx = t->x0 + lx + i, gy = t->y0 + ly + j;
             float *rgb = buf + 3 * ((size_t)j * tw + i);
             switch (p->kind) {
-            case PASS_PIXELS: kdrt__sample_pixel(p->ctx, gx, gy, rgb, counters); break;
-            case PASS_CORNERS:
-                counters->primary++;
-                kdrt__trace_camera(p->ctx, (float)gx, (float)gy, rgb, counters);
-                break;
+            case PASS_PIXELS:
+            case PASS_CORNERS: break;   /* above */
             case PASS_ADAPTIVE: {
                 size_t cw = (size_t)t->w + 1, ci = (size_t)(ly + j) * cw + (lx + i);
                 const float *c = p->corners;

@@ -14,7 +14,22 @@ typedef struct kdrt__accel {
     const void *ctx;
     bool (*intersect)(const void *ctx, const kdrt_ray *ray, kdrt_hit *hit);
     bool (*occluded)(const void *ctx, const kdrt_ray *ray);
+    /* Four rays at once, the lanes of the bit mask `lanes`: the results intersect / occluded
+     * give each ray alone, bit for bit (kdrt__intersect4). Return the mask of lanes hit;
+     * intersect4 fills hits[i] of every lane. */
+    int (*intersect4)(const void *ctx, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
+    int (*occluded4)(const void *ctx, const kdrt_ray *rays, int lanes);
 } kdrt__accel;
+
+/* Lanes set in a 4-bit packet mask (__builtin_popcount is a libgcc call without -mpopcnt). */
+static inline uint32_t kdrt__lane_count(int m)
+{
+    return (uint32_t)((m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1));
+}
+
+/* The queries of a kD-tree (lib/api/render.c). */
+struct kdrt_tree;
+kdrt__accel kdrt__tree_accel(const struct kdrt_tree *tree);
 
 /* Ray counters, one set per thread, summed at the end (integer sums: order independent). */
 typedef struct kdrt__counters {
@@ -78,6 +93,12 @@ static inline float kdrt__rng_float(kdrt__rng *r)
 void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb[3],
                         kdrt__counters *counters);
 
+/* kdrt__trace_camera for the image points (x[i], y[i]) of the lanes i set in `lanes` (a 4-bit
+ * mask), into rgb + 3 i: the same colours bit for bit, with the primary rays and the shadow rays
+ * of point and spot lights traced as packets of four. Best for nearby points. */
+void kdrt__trace_camera4(const kdrt__render_ctx *ctx, const float x[4], const float y[4], int lanes,
+                         float *rgb, kdrt__counters *counters);
+
 /* Colour of pixel (px, py) for the configured AA mode, except adaptive, which needs the corner
  * grid (kdrt__render_region handles it). */
 void kdrt__sample_pixel(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, float rgb[3],
@@ -85,6 +106,11 @@ void kdrt__sample_pixel(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, f
 
 /* Adaptive supersampling of pixel (px, py) from its 4 corner colours (c00 top-left, c10
  * top-right, c01 bottom-left, c11 bottom-right). */
+/* kdrt__sample_pixel for the pixels (px[i], py[i]) of the lanes set in `lanes`, into rgb + 3 i,
+ * with packets of four rays (kdrt__trace_camera4): the same colours and counts. */
+void kdrt__sample_pixels4(const kdrt__render_ctx *ctx, const uint32_t px[4], const uint32_t py[4], int lanes,
+                          float *rgb, kdrt__counters *counters);
+
 void kdrt__sample_adaptive(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, const float c00[3],
                            const float c10[3], const float c01[3], const float c11[3], float rgb[3],
                            kdrt__counters *counters);

@@ -34,6 +34,50 @@ void kdrt__sample_pixel(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, f
     kdrt__v3_scale(rgb, sum, 1.0f / (float)(n * n));
 }
 
+void kdrt__sample_pixels4(const kdrt__render_ctx *ctx, const uint32_t px[4], const uint32_t py[4], int lanes,
+                          float *rgb, kdrt__counters *counters)
+{
+    const kdrt_render_options *o = &ctx->opt;
+    if (o->aa_mode == KDRT_AA_OFF || o->aa_grid <= 1) {
+        float x[4], y[4];
+        for (int i = 0; i < 4; i++) {
+            x[i] = (float)px[i] + 0.5f;
+            y[i] = (float)py[i] + 0.5f;
+        }
+        counters->primary += kdrt__lane_count(lanes);
+        kdrt__trace_camera4(ctx, x, y, lanes, rgb, counters);
+        return;
+    }
+    /* n x n samples: each pixel's own, four at a time, summed in the order of sample_pixel */
+    for (int i = 0; i < 4; i++) {
+        if (!((lanes >> i) & 1)) continue;
+        uint32_t n = o->aa_grid;
+        bool jitter = o->aa_mode == KDRT_AA_JITTER;
+        kdrt__rng rng = {kdrt__mix64(o->seed ^ 0x6a09e667f3bcc909ull ^
+                                     kdrt__mix64(((uint64_t)px[i] << 32) | (uint64_t)py[i]))};
+        float x = (float)px[i], y = (float)py[i], inv = 1.0f / (float)n;
+        float sum[3] = {0.0f, 0.0f, 0.0f}, sx[4], sy[4], c[12];
+        uint32_t total = n * n;
+        for (uint32_t k = 0; k < total; k += 4) {
+            int m = 0;
+            for (uint32_t l = 0; l < 4 && k + l < total; l++) {
+                uint32_t si = (k + l) % n, sj = (k + l) / n;
+                float ox = jitter ? kdrt__rng_float(&rng) : 0.5f;
+                float oy = jitter ? kdrt__rng_float(&rng) : 0.5f;
+                sx[l] = x + ((float)si + ox) * inv;
+                sy[l] = y + ((float)sj + oy) * inv;
+                m |= 1 << l;
+            }
+            kdrt__trace_camera4(ctx, sx, sy, m, c, counters);
+            for (uint32_t l = 0; l < 4 && k + l < total; l++) kdrt__v3_add(sum, sum, c + 3 * l);
+        }
+        counters->primary++;
+        counters->supersample += (uint64_t)n * n - 1;
+        counters->pixels_supersampled++;
+        kdrt__v3_scale(rgb + 3 * i, sum, 1.0f / (float)(n * n));
+    }
+}
+
 /* "If one of these pixel colours deviates more than 0.1 from one of the others, supersample"
  * (thesis 1.6.3): the spread max - min per channel, on colours clamped to the displayable
  * [0, 1] so that differences inside over-exposed areas (a light source) do not split. */
@@ -65,11 +109,10 @@ static void quad(const kdrt__render_ctx *ctx, float x, float y, float s, const f
         return;
     }
     float h = 0.5f * s;
-    float top[3], bottom[3], left[3], right[3], centre[3];
-    kdrt__trace_camera(ctx, x + h, y, top, counters);
-    kdrt__trace_camera(ctx, x + h, y + s, bottom, counters);
-    kdrt__trace_camera(ctx, x, y + h, left, counters);
-    kdrt__trace_camera(ctx, x + s, y + h, right, counters);
+    float c4[12], centre[3];
+    const float qx[4] = {x + h, x + h, x, x + s}, qy[4] = {y, y + s, y + h, y + h};
+    kdrt__trace_camera4(ctx, qx, qy, 15, c4, counters);
+    const float *top = c4, *bottom = c4 + 3, *left = c4 + 6, *right = c4 + 9;
     kdrt__trace_camera(ctx, x + h, y + h, centre, counters);
     counters->supersample += 5;
     float a[3], b[3], cc[3], d[3];

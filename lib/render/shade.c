@@ -219,16 +219,22 @@ static void surface_at(const kdrt__render_ctx *ctx, const float d[3], const kdrt
 static float clamp01(float x) { return x > 0.0f ? (x < 1.0f ? x : 1.0f) : 0.0f; }
 static float max3(const float c[3]) { return maxf(c[0], maxf(c[1], c[2])); }
 
-/* Is `target` visible from the surface point (origin offset towards the lit side)? */
+/* The shadow ray from the surface point (origin offset towards the lit side) to `target`. */
+static void shadow_ray(const surface *sf, const float target[3], kdrt_ray *r)
+{
+    kdrt__v3_madd(r->org, sf->p, sf->eps, sf->ng);
+    kdrt__v3_sub(r->dir, target, r->org);
+    r->tnear = 0.0f;
+    r->tfar = KDRT__SHADOW_TFAR;
+}
+
+/* Is `target` visible from the surface point? */
 static bool visible(const kdrt__render_ctx *ctx, const surface *sf, const float target[3],
                     kdrt__counters *counters)
 {
     if (!ctx->opt.shadows) return true;
     kdrt_ray r;
-    kdrt__v3_madd(r.org, sf->p, sf->eps, sf->ng);
-    kdrt__v3_sub(r.dir, target, r.org);
-    r.tnear = 0.0f;
-    r.tfar = KDRT__SHADOW_TFAR;
+    shadow_ray(sf, target, &r);
     counters->shadow++;
     return !ctx->accel.occluded(ctx->accel.ctx, &r);
 }
@@ -249,27 +255,42 @@ static void phong(const surface *sf, float opacity, const float l[3], const floa
         rgb[i] += e[i] * (opacity * m->diffuse[i] * ndl + m->specular[i] * spec);
 }
 
-/* Light from a point source at lp with intensity colour*scale and the light's fall-off. */
+/* Light from a point source at lp with intensity colour*scale and the light's fall-off, before
+ * the shadow test: false when it cannot light the surface point; else the unit direction dl
+ * towards it and the factor f. */
+static bool point_light(const surface *sf, const kdrt__light *pl, const float lp[3], float scale,
+                        float dl[3], float *f)
+{
+    const kdrt_light *l = &pl->light;
+    kdrt__v3_sub(dl, lp, sf->p);
+    float d = kdrt__v3_normalize(dl);
+    if (!(d > 0.0f) || kdrt__v3_dot(dl, sf->ng) <= 0.0f || kdrt__v3_dot(dl, sf->n) <= 0.0f) return false;
+    *f = scale / (l->attenuation[0] + l->attenuation[1] * d + l->attenuation[2] * d * d);
+    if (l->type == KDRT_LIGHT_SPOT) {
+        float c = -kdrt__v3_dot(dl, pl->dir_unit);
+        if (c < pl->cos_cone || c <= 0.0f) return false;
+        *f *= powf(c, l->spot_exponent);
+    }
+    return *f > 0.0f;
+}
+
+/* The lit point's Phong terms from a point-light sample that passed the shadow test. */
+static void point_add(const surface *sf, float opacity, const kdrt__light *pl, const float dl[3],
+                      float f, float rgb[3])
+{
+    float e[3];
+    kdrt__v3_scale(e, pl->light.color, f);
+    phong(sf, opacity, dl, e, rgb);
+}
+
 static void point_sample(const kdrt__render_ctx *ctx, const surface *sf, float opacity,
                          const kdrt__light *pl, const float lp[3], float scale, float rgb[3],
                          kdrt__counters *counters)
 {
-    const kdrt_light *l = &pl->light;
-    float dl[3];
-    kdrt__v3_sub(dl, lp, sf->p);
-    float d = kdrt__v3_normalize(dl);
-    if (!(d > 0.0f) || kdrt__v3_dot(dl, sf->ng) <= 0.0f || kdrt__v3_dot(dl, sf->n) <= 0.0f) return;
-    float f = scale / (l->attenuation[0] + l->attenuation[1] * d + l->attenuation[2] * d * d);
-    if (l->type == KDRT_LIGHT_SPOT) {
-        float c = -kdrt__v3_dot(dl, pl->dir_unit);
-        if (c < pl->cos_cone || c <= 0.0f) return;
-        f *= powf(c, l->spot_exponent);
-    }
-    if (!(f > 0.0f)) return;
+    float dl[3], f;
+    if (!point_light(sf, pl, lp, scale, dl, &f)) return;
     if (!visible(ctx, sf, lp, counters)) return;
-    float e[3];
-    kdrt__v3_scale(e, l->color, f);
-    phong(sf, opacity, dl, e, rgb);
+    point_add(sf, opacity, pl, dl, f, rgb);
 }
 
 static void emitter_sample(const kdrt__render_ctx *ctx, const surface *sf, float opacity,
@@ -306,28 +327,27 @@ static void emitter_sample(const kdrt__render_ctx *ctx, const surface *sf, float
     phong(sf, opacity, dl, e, rgb);
 }
 
-static void direct_light(const kdrt__render_ctx *ctx, const surface *sf, float opacity, kdrt__rng *rng,
-                         float rgb[3], kdrt__counters *counters)
+/* Stratified jittered samples over an area light's parallelogram: one per cell of a g x g grid. */
+static void area_light(const kdrt__render_ctx *ctx, const surface *sf, float opacity, const kdrt__light *pl,
+                       kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
+{
+    const kdrt_light *l = &pl->light;
+    uint32_t g = ctx->area_grid;
+    float scale = l->intensity / (float)(g * g);
+    for (uint32_t a = 0; a < g; a++)
+        for (uint32_t b = 0; b < g; b++) {
+            float su = ((float)a + kdrt__rng_float(rng)) / (float)g;
+            float sv = ((float)b + kdrt__rng_float(rng)) / (float)g;
+            float lp[3];
+            for (int k = 0; k < 3; k++) lp[k] = l->position[k] + su * l->edge_u[k] + sv * l->edge_v[k];
+            point_sample(ctx, sf, opacity, pl, lp, scale, rgb, counters);
+        }
+}
+
+static void emitters_light(const kdrt__render_ctx *ctx, const surface *sf, float opacity, kdrt__rng *rng,
+                           float rgb[3], kdrt__counters *counters)
 {
     uint32_t g = ctx->area_grid;
-    for (uint32_t i = 0; i < ctx->light_count; i++) {
-        const kdrt__light *pl = &ctx->lights[i];
-        const kdrt_light *l = &pl->light;
-        if (l->type != KDRT_LIGHT_AREA) {
-            point_sample(ctx, sf, opacity, pl, l->position, l->intensity, rgb, counters);
-            continue;
-        }
-        /* Stratified jittered samples over the parallelogram: one per cell of a g x g grid. */
-        float scale = l->intensity / (float)(g * g);
-        for (uint32_t a = 0; a < g; a++)
-            for (uint32_t b = 0; b < g; b++) {
-                float su = ((float)a + kdrt__rng_float(rng)) / (float)g;
-                float sv = ((float)b + kdrt__rng_float(rng)) / (float)g;
-                float lp[3];
-                for (int k = 0; k < 3; k++) lp[k] = l->position[k] + su * l->edge_u[k] + sv * l->edge_v[k];
-                point_sample(ctx, sf, opacity, pl, lp, scale, rgb, counters);
-            }
-    }
     for (uint32_t i = 0; i < ctx->emitter_count; i++) {
         const kdrt__emitter *em = &ctx->emitters[i];
         if (!em->count) continue;
@@ -337,6 +357,17 @@ static void direct_light(const kdrt__render_ctx *ctx, const surface *sf, float o
             emitter_sample(ctx, sf, opacity, em, xi0, rng, rgb, counters);
         }
     }
+}
+
+static void direct_light(const kdrt__render_ctx *ctx, const surface *sf, float opacity, kdrt__rng *rng,
+                         float rgb[3], kdrt__counters *counters)
+{
+    for (uint32_t i = 0; i < ctx->light_count; i++) {
+        const kdrt__light *pl = &ctx->lights[i];
+        if (pl->light.type == KDRT_LIGHT_AREA) area_light(ctx, sf, opacity, pl, rng, rgb, counters);
+        else point_sample(ctx, sf, opacity, pl, pl->light.position, pl->light.intensity, rgb, counters);
+    }
+    emitters_light(ctx, sf, opacity, rng, rgb, counters);
 }
 
 static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
@@ -373,48 +404,61 @@ static bool refract(const float d[3], const float n[3], float eta, float t[3])
     return true;
 }
 
-static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
-                  kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
-{
-    kdrt_hit hit;
-    if (!ctx->accel.intersect(ctx->accel.ctx, ray, &hit)) {
-        kdrt__v3_copy(rgb, ctx->opt.background);
-        return;
-    }
-    float d[3];
-    kdrt__v3_copy(d, ray->dir);
-    kdrt__v3_normalize(d);
+/* A hit being shaded: its surface and the material's split into opacity and transparency. */
+typedef struct shading {
     surface sf;
-    surface_at(ctx, d, &hit, &sf);
-    const kdrt_material *m = sf.m;
+    float d[3];          /* unit ray direction */
+    float opacity, transparency, reflectivity;
+    bool lit;            /* direct light is to be added */
+} shading;
+
+/* Start shading a hit of a ray with direction dir: rgb gets the emission and ambient terms.
+ * Returns false when the colour is already final (a material without lighting, illum 0). */
+static bool shade_begin(const kdrt__render_ctx *ctx, const float dir[3], const kdrt_hit *hit, shading *sh,
+                        float rgb[3])
+{
+    kdrt__v3_copy(sh->d, dir);
+    kdrt__v3_normalize(sh->d);
+    surface_at(ctx, sh->d, hit, &sh->sf);
+    const kdrt_material *m = sh->sf.m;
     if (m->illum == 0) {
         kdrt__v3_copy(rgb, m->diffuse);
-        return;
+        return false;
     }
-    float transparency = clamp01(m->transparency), reflectivity = clamp01(m->reflectivity);
-    float opacity = 1.0f - transparency;
+    sh->transparency = clamp01(m->transparency);
+    sh->reflectivity = clamp01(m->reflectivity);
+    sh->opacity = 1.0f - sh->transparency;
     bool ka_zero = m->ambient[0] == 0.0f && m->ambient[1] == 0.0f && m->ambient[2] == 0.0f;
     const float *ka = ka_zero ? m->diffuse : m->ambient;
-    for (int i = 0; i < 3; i++) rgb[i] = m->emission[i] + opacity * ka[i] * ctx->opt.ambient[i];
+    for (int i = 0; i < 3; i++) rgb[i] = m->emission[i] + sh->opacity * ka[i] * ctx->opt.ambient[i];
     /* A surface with neither diffuse nor specular response (clear glass, a perfect mirror)
      * needs no light samples and so no shadow rays. */
-    if (opacity * max3(m->diffuse) > 0.0f || max3(m->specular) > 0.0f)
-        direct_light(ctx, &sf, opacity, rng, rgb, counters);
+    sh->lit = sh->opacity * max3(m->diffuse) > 0.0f || max3(m->specular) > 0.0f;
+    return true;
+}
 
+/* After the direct light: the refracted and reflected rays. */
+static void shade_secondary(const kdrt__render_ctx *ctx, const shading *sh, uint32_t depth, float weight,
+                            kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
+{
     if (depth >= ctx->opt.max_depth) return;
+    const surface *sf = &sh->sf;
+    const kdrt_material *m = sf->m;
+    const float *d = sh->d;
+    float transparency = sh->transparency;
     float tmp[3];
     float tir_weight = 0.0f;   /* transmitted share turned into reflection by TIR */
     if (transparency > 0.0f) {
         float wt = weight * transparency * max3(m->transmission_filter);
         if (wt >= ctx->opt.min_contribution) {
             float ior = m->ior > 0.0f ? m->ior : 1.0f;
-            float eta = sf.entering ? 1.0f / ior : ior, t[3];
-            bool ok = refract(d, sf.n, eta, t);
+            float eta = sf->entering ? 1.0f / ior : ior, t[3];
+            bool ok = refract(d, sf->n, eta, t);
             /* A shading normal can bend the ray to the wrong side; then use the geometric one. */
-            if (ok && kdrt__v3_dot(t, sf.ng) >= 0.0f) ok = refract(d, sf.ng, eta, t);
+            if (ok && kdrt__v3_dot(t, sf->ng) >= 0.0f) ok = refract(d, sf->ng, eta, t);
             if (ok) {
                 counters->refraction++;
-                trace_secondary(ctx, &sf, t, -1.0f, depth + 1, wt, rng, tmp, counters);
+                trace_secondary(ctx, sf, t, -1.0f, depth + 1, wt, rng, tmp, counters);
                 for (int i = 0; i < 3; i++) rgb[i] += transparency * m->transmission_filter[i] * tmp[i];
             } else {
                 tir_weight = transparency;
@@ -424,18 +468,43 @@ static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t dep
     float spec_max = max3(m->specular);
     float tint[3];
     for (int i = 0; i < 3; i++) tint[i] = spec_max > 0.0f ? maxf(m->specular[i], 0.0f) / spec_max : 1.0f;
-    float kr = reflectivity;
+    float kr = sh->reflectivity;
     if (kr > 0.0f || tir_weight > 0.0f) {
         float wr = weight * maxf(kr * max3(tint), tir_weight);
         if (wr >= ctx->opt.min_contribution) {
             float r[3];
-            mirror(d, sf.n, r);
-            if (kdrt__v3_dot(r, sf.ng) <= 0.0f) mirror(d, sf.ng, r);
+            mirror(d, sf->n, r);
+            if (kdrt__v3_dot(r, sf->ng) <= 0.0f) mirror(d, sf->ng, r);
             counters->reflection++;
-            trace_secondary(ctx, &sf, r, 1.0f, depth + 1, wr, rng, tmp, counters);
+            trace_secondary(ctx, sf, r, 1.0f, depth + 1, wr, rng, tmp, counters);
             for (int i = 0; i < 3; i++) rgb[i] += (kr * tint[i] + tir_weight) * tmp[i];
         }
     }
+}
+
+static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
+                  kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
+{
+    kdrt_hit hit;
+    if (!ctx->accel.intersect(ctx->accel.ctx, ray, &hit)) {
+        kdrt__v3_copy(rgb, ctx->opt.background);
+        return;
+    }
+    shading sh;
+    if (!shade_begin(ctx, ray->dir, &hit, &sh, rgb)) return;
+    if (sh.lit) direct_light(ctx, &sh.sf, sh.opacity, rng, rgb, counters);
+    shade_secondary(ctx, &sh, depth, weight, rng, rgb, counters);
+}
+
+/* The sampling state of the camera sample at image point (x, y): a hash of the seed and the
+ * position, so a sample's value does not depend on which thread or tile traces it. */
+static kdrt__rng camera_rng(const kdrt__render_ctx *ctx, float x, float y)
+{
+    uint32_t bx, by;
+    memcpy(&bx, &x, 4);
+    memcpy(&by, &y, 4);
+    kdrt__rng rng = {kdrt__mix64(ctx->opt.seed ^ kdrt__mix64(((uint64_t)bx << 32) | by))};
+    return rng;
 }
 
 void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb[3],
@@ -443,11 +512,153 @@ void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb
 {
     kdrt_ray ray;
     kdrt__camera_ray(&ctx->camera, x, y, &ray);
-    /* The sampling state is a hash of the seed and the image position, so a sample's value does
-     * not depend on which thread or tile traces it. */
-    uint32_t bx, by;
-    memcpy(&bx, &x, 4);
-    memcpy(&by, &y, 4);
-    kdrt__rng rng = {kdrt__mix64(ctx->opt.seed ^ kdrt__mix64(((uint64_t)bx << 32) | by))};
+    kdrt__rng rng = camera_rng(ctx, x, y);
     trace(ctx, &ray, 0, 1.0f, &rng, rgb, counters);
+}
+
+static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
+                   const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters);
+
+/* The secondary rays of shade_secondary for the shaded lanes of a packet, each kind (refraction,
+ * then reflection) traced as a packet by trace4, each lane's colour updated in shade_secondary's
+ * order with its values. */
+static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
+                       const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters)
+{
+    if (!shaded || depth >= ctx->opt.max_depth) return;
+    kdrt_ray r[4];
+    float w[4], tmp[12], tir_weight[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+    int go = 0;
+    for (int i = 0; i < 4; i++) {
+        if (!((shaded >> i) & 1)) continue;
+        const surface *sf = &sh[i].sf;
+        const kdrt_material *m = sf->m;
+        float transparency = sh[i].transparency;
+        if (!(transparency > 0.0f)) continue;
+        w[i] = weight[i] * transparency * max3(m->transmission_filter);
+        if (!(w[i] >= ctx->opt.min_contribution)) continue;
+        float ior = m->ior > 0.0f ? m->ior : 1.0f;
+        float eta = sf->entering ? 1.0f / ior : ior, t[3];
+        bool ok = refract(sh[i].d, sf->n, eta, t);
+        if (ok && kdrt__v3_dot(t, sf->ng) >= 0.0f) ok = refract(sh[i].d, sf->ng, eta, t);
+        if (!ok) {
+            tir_weight[i] = transparency;
+            continue;
+        }
+        counters->refraction++;
+        kdrt__v3_madd(r[i].org, sf->p, -sf->eps, sf->ng);
+        kdrt__v3_copy(r[i].dir, t);
+        r[i].tnear = 0.0f;
+        r[i].tfar = INFINITY;
+        go |= 1 << i;
+    }
+    if (go) {
+        trace4(ctx, r, go, depth + 1, w, rng, tmp, counters);
+        for (int i = 0; i < 4; i++)
+            if ((go >> i) & 1) {
+                const kdrt_material *m = sh[i].sf.m;
+                for (int k = 0; k < 3; k++) rgb[3 * i + k] += sh[i].transparency * m->transmission_filter[k] * tmp[3 * i + k];
+            }
+    }
+    float mix[4][3];
+    go = 0;
+    for (int i = 0; i < 4; i++) {
+        if (!((shaded >> i) & 1)) continue;
+        const surface *sf = &sh[i].sf;
+        const kdrt_material *m = sf->m;
+        float spec_max = max3(m->specular);
+        float tint[3];
+        for (int k = 0; k < 3; k++) tint[k] = spec_max > 0.0f ? maxf(m->specular[k], 0.0f) / spec_max : 1.0f;
+        float kr = sh[i].reflectivity;
+        if (!(kr > 0.0f || tir_weight[i] > 0.0f)) continue;
+        w[i] = weight[i] * maxf(kr * max3(tint), tir_weight[i]);
+        if (!(w[i] >= ctx->opt.min_contribution)) continue;
+        float d[3];
+        mirror(sh[i].d, sf->n, d);
+        if (kdrt__v3_dot(d, sf->ng) <= 0.0f) mirror(sh[i].d, sf->ng, d);
+        counters->reflection++;
+        kdrt__v3_madd(r[i].org, sf->p, sf->eps, sf->ng);
+        kdrt__v3_copy(r[i].dir, d);
+        r[i].tnear = 0.0f;
+        r[i].tfar = INFINITY;
+        for (int k = 0; k < 3; k++) mix[i][k] = kr * tint[k] + tir_weight[i];
+        go |= 1 << i;
+    }
+    if (go) {
+        trace4(ctx, r, go, depth + 1, w, rng, tmp, counters);
+        for (int i = 0; i < 4; i++)
+            if ((go >> i) & 1)
+                for (int k = 0; k < 3; k++) rgb[3 * i + k] += mix[i][k] * tmp[3 * i + k];
+    }
+}
+
+/* trace() for the rays of the lanes set in `lanes`, into rgb + 3 i: the closest hits as one
+ * packet, then each lane's shading as in trace(), light by light in the same order, except that
+ * the shadow rays of a point or spot light go out as one packet for all lanes, and the refracted
+ * and the reflected rays as packets too (secondary4). Each lane computes the same values in the
+ * same order as trace() does alone (area lights and emitters stay per lane, with the lane's own
+ * sampling state), so the colours are bit-identical. A single ray takes trace() itself. */
+static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
+                   const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters)
+{
+    if (!(lanes & (lanes - 1))) {
+        const int i = __builtin_ctz((unsigned)lanes);
+        trace(ctx, &rays[i], depth, weight[i], rng[i], rgb + 3 * i, counters);
+        return;
+    }
+    kdrt_hit hits[4];
+    int hit = ctx->accel.intersect4(ctx->accel.ctx, rays, lanes, hits);
+    shading sh[4];
+    int lit = 0, shaded = 0;
+    for (int i = 0; i < 4; i++) {
+        if (!((lanes >> i) & 1)) continue;
+        float *c = rgb + 3 * i;
+        if (!((hit >> i) & 1)) {
+            kdrt__v3_copy(c, ctx->opt.background);
+        } else if (shade_begin(ctx, rays[i].dir, &hits[i], &sh[i], c)) {
+            shaded |= 1 << i;
+            lit |= sh[i].lit << i;
+        }
+    }
+    for (uint32_t k = 0; lit && k < ctx->light_count; k++) {
+        const kdrt__light *pl = &ctx->lights[k];
+        if (pl->light.type == KDRT_LIGHT_AREA) {
+            for (int i = 0; i < 4; i++)
+                if ((lit >> i) & 1) area_light(ctx, &sh[i].sf, sh[i].opacity, pl, rng[i], rgb + 3 * i, counters);
+            continue;
+        }
+        float dl[4][3], f[4];
+        kdrt_ray sr[4];
+        int want = 0;
+        for (int i = 0; i < 4; i++)
+            if ((lit >> i) & 1 && point_light(&sh[i].sf, pl, pl->light.position, pl->light.intensity, dl[i], &f[i])) {
+                want |= 1 << i;
+                shadow_ray(&sh[i].sf, pl->light.position, &sr[i]);
+            }
+        int blocked = 0;
+        if (want && ctx->opt.shadows) {
+            counters->shadow += kdrt__lane_count(want);
+            blocked = ctx->accel.occluded4(ctx->accel.ctx, sr, want);
+        }
+        for (int i = 0; i < 4; i++)
+            if ((want & ~blocked) >> i & 1) point_add(&sh[i].sf, sh[i].opacity, pl, dl[i], f[i], rgb + 3 * i);
+    }
+    for (int i = 0; i < 4; i++)
+        if ((lit >> i) & 1) emitters_light(ctx, &sh[i].sf, sh[i].opacity, rng[i], rgb + 3 * i, counters);
+    secondary4(ctx, sh, shaded, depth, weight, rng, rgb, counters);
+}
+
+void kdrt__trace_camera4(const kdrt__render_ctx *ctx, const float x[4], const float y[4], int lanes,
+                         float *rgb, kdrt__counters *counters)
+{
+    kdrt_ray rays[4];
+    kdrt__rng rng[4];
+    kdrt__rng *rp[4] = {&rng[0], &rng[1], &rng[2], &rng[3]};
+    const float weight[4] = {1.0f, 1.0f, 1.0f, 1.0f};
+    for (int i = 0; i < 4; i++)
+        if ((lanes >> i) & 1) {
+            kdrt__camera_ray(&ctx->camera, x[i], y[i], &rays[i]);
+            rng[i] = camera_rng(ctx, x[i], y[i]);
+        }
+    if (lanes) trace4(ctx, rays, lanes, 0, weight, rp, rgb, counters);
 }
