@@ -438,12 +438,17 @@ typedef struct kdrt_ray_batch {
 
 /** Closest hits of a batch: any output array may be NULL (not wanted). t[i] = INFINITY and
  *  prim[i] = KDRT_INVALID_ID on a miss. threads: 0 = all cores, 1 = the calling thread only.
- *  Results do not depend on threads. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+ *  Results do not depend on threads, and equal kdrt_tree_intersect() bit for bit. Consecutive
+ *  rays are walked through the tree four at a time (rays 4k..4k+3 as one packet, when their
+ *  directions share signs), so a batch whose neighbours are coherent, such as an image's rays
+ *  in 2 x 2 pixel blocks, is traced faster than one ray at a time.
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
 KDRT_API kdrt_status kdrt_tree_intersect_batch(const kdrt_tree *tree, const kdrt_ray_batch *rays,
                                                float *t, uint32_t *prim, float *u, float *v,
                                                int32_t threads);
 
-/** Any hits of a batch: occluded[i] = 1 or 0. Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
+/** Any hits of a batch: occluded[i] = 1 or 0, as kdrt_tree_occluded() gives it, in packets of
+ *  four like kdrt_tree_intersect_batch(). Errors: KDRT_ERR_INVALID_ARGUMENT. @since 0.1 */
 KDRT_API kdrt_status kdrt_tree_occluded_batch(const kdrt_tree *tree, const kdrt_ray_batch *rays,
                                               uint8_t *occluded, int32_t threads);
 

@@ -50,24 +50,43 @@ static inline void batch_ray(const kdrt_ray_batch *rays, size_t i, kdrt_ray *r)
 }
 
 /* Rays are independent, so the schedule cannot change any result; dynamic chunks balance the
- * very uneven cost of rays that hit early against those that cross the whole tree. */
+ * very uneven cost of rays that hit early against those that cross the whole tree. Consecutive
+ * rays go four at a time through the packet walk (kdrt__intersect4), which gives each ray its
+ * one-ray hit bit for bit and is faster when neighbours in the batch are coherent (the rays of
+ * an image in pixel order; otherwise it falls back to one ray at a time). */
+#define BATCH_PACKETS(n) (((n) + 3) / 4)
+
+static int batch_packet(const kdrt_ray_batch *rays, ptrdiff_t p, kdrt_ray r[4])
+{
+    size_t first = 4 * (size_t)p;
+    int lanes = 0;
+    for (size_t k = 0; k < 4 && first + k < rays->count; k++) {
+        batch_ray(rays, first + k, &r[k]);
+        lanes |= 1 << k;
+    }
+    return lanes;
+}
+
 kdrt_status kdrt_tree_intersect_batch(const kdrt_tree *tree, const kdrt_ray_batch *rays, float *t,
                                       uint32_t *prim, float *u, float *v, int32_t threads)
 {
     kdrt_status s = check_batch("kdrt_tree_intersect_batch", tree, rays, threads);
     if (s != KDRT_OK) return s;
-    const ptrdiff_t n = (ptrdiff_t)rays->count;
+    const ptrdiff_t n = (ptrdiff_t)BATCH_PACKETS(rays->count);
     const int nt = kdrt__resolve_threads(threads);
-#pragma omp parallel for schedule(dynamic, 256) num_threads(nt) if (nt > 1 && n > 1024)
-    for (ptrdiff_t i = 0; i < n; i++) {
-        kdrt_ray r;
-        kdrt_hit h;
-        batch_ray(rays, (size_t)i, &r);
-        kdrt__intersect(tree, &r, &h);
-        if (t) t[i] = h.t;
-        if (prim) prim[i] = h.prim;
-        if (u) u[i] = h.u;
-        if (v) v[i] = h.v;
+#pragma omp parallel for schedule(dynamic, 64) num_threads(nt) if (nt > 1 && n > 256)
+    for (ptrdiff_t p = 0; p < n; p++) {
+        kdrt_ray r[4];
+        kdrt_hit h[4];
+        int lanes = batch_packet(rays, p, r);
+        kdrt__intersect4(tree, r, lanes, h);
+        for (int k = 0; k < 4 && (lanes >> k) & 1; k++) {
+            size_t i = 4 * (size_t)p + (size_t)k;
+            if (t) t[i] = h[k].t;
+            if (prim) prim[i] = h[k].prim;
+            if (u) u[i] = h[k].u;
+            if (v) v[i] = h[k].v;
+        }
     }
     kdrt__clear_error();
     return KDRT_OK;
@@ -79,13 +98,14 @@ kdrt_status kdrt_tree_occluded_batch(const kdrt_tree *tree, const kdrt_ray_batch
     kdrt_status s = check_batch("kdrt_tree_occluded_batch", tree, rays, threads);
     if (s != KDRT_OK) return s;
     if (!occluded) return KDRT_OK; /* nothing wanted */
-    const ptrdiff_t n = (ptrdiff_t)rays->count;
+    const ptrdiff_t n = (ptrdiff_t)BATCH_PACKETS(rays->count);
     const int nt = kdrt__resolve_threads(threads);
-#pragma omp parallel for schedule(dynamic, 256) num_threads(nt) if (nt > 1 && n > 1024)
-    for (ptrdiff_t i = 0; i < n; i++) {
-        kdrt_ray r;
-        batch_ray(rays, (size_t)i, &r);
-        occluded[i] = (uint8_t)kdrt__occluded(tree, &r);
+#pragma omp parallel for schedule(dynamic, 64) num_threads(nt) if (nt > 1 && n > 256)
+    for (ptrdiff_t p = 0; p < n; p++) {
+        kdrt_ray r[4];
+        int lanes = batch_packet(rays, p, r);
+        int o = kdrt__occluded4(tree, r, lanes);
+        for (int k = 0; k < 4 && (lanes >> k) & 1; k++) occluded[4 * (size_t)p + (size_t)k] = (uint8_t)((o >> k) & 1);
     }
     kdrt__clear_error();
     return KDRT_OK;

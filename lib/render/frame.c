@@ -4,7 +4,9 @@
  *   1. colours at the (w+1) x (h+1) pixel corners of the region,
  *   2. per pixel, supersampling decided from its own 4 corners only.
  * Every sample's value depends only on its image position and the options, so the image does
- * not depend on threads, schedule, tile size or the region rendered. */
+ * not depend on threads, schedule, tile size or the region rendered. Pixels (and corners) are
+ * traced in 2 x 2 blocks as packets of four rays (kdrt__trace_camera4), which give every sample
+ * the colour it gets alone, bit for bit. */
 #include "render/render.h"
 
 #include <omp.h>
@@ -48,6 +50,32 @@ typedef struct pass {
     const float *corners;    /* PASS_ADAPTIVE: (t.w+1) * (t.h+1) * 3 corner colours */
 } pass;
 
+/* The grid points (i, i+1) x (j, j+1) of a tile (those inside it), as one packet of four rays:
+ * pixels or pixel corners. */
+static void block_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, uint32_t j, uint32_t tw,
+                      uint32_t th, float *buf, kdrt__counters *counters)
+{
+    uint32_t gx[4], gy[4];
+    float x[4], y[4], rgb[12];
+    int lanes = 0;
+    for (uint32_t k = 0; k < 4; k++) {
+        uint32_t di = k & 1u, dj = k >> 1;
+        gx[k] = gx0 + i + di;
+        gy[k] = gy0 + j + dj;
+        x[k] = (float)gx[k];
+        y[k] = (float)gy[k];
+        if (i + di < tw && j + dj < th) lanes |= 1 << k;
+    }
+    if (p->kind == PASS_PIXELS) {
+        kdrt__sample_pixels4(p->ctx, gx, gy, lanes, rgb, counters);
+    } else {
+        counters->primary += kdrt__lane_count(lanes);
+        kdrt__trace_camera4(p->ctx, x, y, lanes, rgb, counters);
+    }
+    for (uint32_t k = 0; k < 4; k++)
+        if ((lanes >> k) & 1) kdrt__v3_copy(buf + 3 * ((size_t)(j + (k >> 1)) * tw + i + (k & 1u)), rgb + 3 * k);
+}
+
 static void tile_run(const pass *p, uint32_t tile, float *buf, kdrt__counters *counters)
 {
     const tiling *t = &p->t;
@@ -55,47 +83,21 @@ static void tile_run(const pass *p, uint32_t tile, float *buf, kdrt__counters *c
     uint32_t lx = tx * t->size, ly = ty * t->size;   /* relative to the grid */
     uint32_t tw = t->w - lx < t->size ? t->w - lx : t->size;
     uint32_t th = t->h - ly < t->size ? t->h - ly : t->size;
-    if (p->kind != PASS_ADAPTIVE) {
-        /* 2 x 2 blocks of grid points, traced as packets of four rays */
+    if (p->kind == PASS_ADAPTIVE) {
+        size_t cw = (size_t)t->w + 1;
+        const float *c = p->corners;
+        for (uint32_t j = 0; j < th; j++)
+            for (uint32_t i = 0; i < tw; i++) {
+                size_t ci = (size_t)(ly + j) * cw + (lx + i);
+                kdrt__sample_adaptive(p->ctx, t->x0 + lx + i, t->y0 + ly + j, c + 3 * ci, c + 3 * (ci + 1),
+                                      c + 3 * (ci + cw), c + 3 * (ci + cw + 1), buf + 3 * ((size_t)j * tw + i),
+                                      counters);
+            }
+    } else {
+        /* 2 x 2 blocks of grid points, each traced as a packet of four rays */
         for (uint32_t j = 0; j < th; j += 2)
-            for (uint32_t i = 0; i < tw; i += 2) {
-                uint32_t gx[4], gy[4];
-                float x[4], y[4], rgb[12];
-                int lanes = 0;
-                for (uint32_t k = 0; k < 4; k++) {
-                    uint32_t di = k & 1u, dj = k >> 1;
-                    gx[k] = t->x0 + lx + i + di;
-                    gy[k] = t->y0 + ly + j + dj;
-                    x[k] = (float)gx[k];
-                    y[k] = (float)gy[k];
-                    if (i + di < tw && j + dj < th) lanes |= 1 << k;
-                }
-                if (p->kind == PASS_PIXELS) {
-                    kdrt__sample_pixels4(p->ctx, gx, gy, lanes, rgb, counters);
-                } else {
-                    counters->primary += kdrt__lane_count(lanes);
-                    kdrt__trace_camera4(p->ctx, x, y, lanes, rgb, counters);
-                }
-                for (uint32_t k = 0; k < 4; k++)
-                    if ((lanes >> k) & 1)
-                        kdrt__v3_copy(buf + 3 * ((size_t)(j + (k >> 1)) * tw + i + (k & 1u)), rgb + 3 * k);
-            }
-    } else for (uint32_t j = 0; j < th; j++)
-        for (uint32_t i = 0; i < tw; i++) {
-            uint32_t gx = t->x0 + lx + i, gy = t->y0 + ly + j;
-            float *rgb = buf + 3 * ((size_t)j * tw + i);
-            switch (p->kind) {
-            case PASS_PIXELS:
-            case PASS_CORNERS: break;   /* above */
-            case PASS_ADAPTIVE: {
-                size_t cw = (size_t)t->w + 1, ci = (size_t)(ly + j) * cw + (lx + i);
-                const float *c = p->corners;
-                kdrt__sample_adaptive(p->ctx, gx, gy, c + 3 * ci, c + 3 * (ci + 1), c + 3 * (ci + cw),
-                                      c + 3 * (ci + cw + 1), rgb, counters);
-                break;
-            }
-            }
-        }
+            for (uint32_t i = 0; i < tw; i += 2) block_run(p, t->x0 + lx, t->y0 + ly, i, j, tw, th, buf, counters);
+    }
     for (uint32_t j = 0; j < th; j++)
         memcpy(p->out + 3 * ((size_t)(ly + j) * t->w + lx), buf + 3 * (size_t)j * tw,
                3 * sizeof(float) * tw);

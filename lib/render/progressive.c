@@ -37,7 +37,7 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
         memset(f->row_traced, 0, ((size_t)h + 1) * sizeof *f->row_traced);
         goto sized;
     }
-    free(f->row_cost); free(f->row_traced); free(f->rows); free(f->pred);
+    free(f->row_cost); free(f->row_traced); free(f->rows); free(f->rows2); free(f->pred);
     free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start); free(f->scratch);
     f->row_cost = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_cost);
@@ -45,18 +45,19 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     /* Work items: at most one per (row, tile column), or one per row or corner row. */
     size_t items = ((size_t)h + 1) * ((w + KDRT__TILE - 1) / KDRT__TILE + 1);
     f->rows = kdrt__malloc_array(items, sizeof *f->rows);
+    f->rows2 = kdrt__malloc_array(items, sizeof *f->rows2);
     f->pred = kdrt__malloc_array(items, sizeof *f->pred);
     f->xa = kdrt__malloc_array(items, sizeof *f->xa);
     f->xb = kdrt__malloc_array(items, sizeof *f->xb);
-    f->item_cost = kdrt__malloc_array(items, sizeof *f->item_cost);
-    f->item_n = kdrt__malloc_array(items, sizeof *f->item_n);
+    f->item_cost = kdrt__malloc_array(items, 2 * sizeof *f->item_cost);
+    f->item_n = kdrt__malloc_array(items, 2 * sizeof *f->item_n);
     f->ix0 = kdrt__malloc_array(w, sizeof *f->ix0);
     f->ix1 = kdrt__malloc_array(w, sizeof *f->ix1);
     f->fx = kdrt__malloc_array(w, sizeof *f->fx);
     f->piece_start = kdrt__malloc_array((size_t)pieces + 1, sizeof *f->piece_start);
     f->scratch = kdrt__malloc_array((size_t)pieces * w, 6 * sizeof *f->scratch);
     f->piece_capacity = pieces;
-    if (!f->row_cost || !f->row_traced || !f->rows || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
+    if (!f->row_cost || !f->row_traced || !f->rows || !f->rows2 || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
         !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n) {
         f->piece_capacity = 0;   /* never reuse a partly allocated set */
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
@@ -86,7 +87,7 @@ void kdrt__prog_frame_free(kdrt__prog_frame *f)
 {
     free(f->canvas); free(f->image); free(f->cost); free(f->traced);
     free(f->row_cost); free(f->row_traced); free(f->corners); free(f->aa);
-    free(f->rows); free(f->pred); free(f->piece_start);
+    free(f->rows); free(f->rows2); free(f->pred); free(f->piece_start);
     free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->scratch);
     memset(f, 0, sizeof *f);
@@ -139,6 +140,22 @@ static double row_mean(const kdrt__prog_frame *f, uint32_t y)
     return f->row_traced[y] ? f->row_cost[y] / f->row_traced[y] : 0.0;
 }
 
+/* Predicted seconds per new pixel of grid row y at level p (1 for the first level): the cost
+ * buffer interpolated linearly between the two bracketing rows of the previous level (bilinear
+ * interpolation of the cost buffer, summed along the row, is this linear interpolation of the
+ * row means up to the row's end points). */
+static double predicted_per_pixel(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t y,
+                                  bool old_row)
+{
+    if (p->first) return 1.0;
+    uint32_t h = f->h, s2 = 2 * p->spacing;
+    uint32_t y0 = y / s2 * s2;
+    uint32_t y1 = y0 + s2 < h - 1 ? y0 + s2 : h - 1;
+    if (old_row || y1 == y0) return row_mean(f, old_row ? y : y0);
+    double t = (double)(y - y0) / (double)(y1 - y0);
+    return (1.0 - t) * row_mean(f, y0) + t * row_mean(f, y1);
+}
+
 static void split(kdrt__prog_frame *f, uint32_t pieces)
 {
     double total = 0.0;
@@ -187,10 +204,10 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
          * in a compact image region, as in kdrt_render()'s tiles, instead of sweeping whole rows
          * (on bunny and dragon-1600k whole-row order made the final level's kd-tree walks
          * measurably slower than the one-shot render's; see bench_progressive).
-         * Rows of the previous level bracket each row: its predicted cost per pixel is the
-         * cost buffer interpolated linearly between the two bracketing traced rows (bilinear
-         * interpolation of the cost buffer, summed along the row, is this linear interpolation
-         * of the row means up to the row's end points). */
+         * A row of the previous level (old: its new pixels are every other grid column) and the
+         * new row below it form one item, a strip traced column by column (trace_item), so that
+         * a packet of four rays covers a compact 3 x 2 cell block like kdrt_render()'s 2 x 2
+         * pixel blocks, not four cells of one row. */
         for (uint32_t band = 0; band < h; band += KDRT__TILE) {
             uint32_t band_end = band + KDRT__TILE < h ? band + KDRT__TILE : h;
             for (uint32_t xa = 0; xa < w; xa += KDRT__TILE) {
@@ -200,25 +217,24 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
                     bool old_row;
                     uint32_t n = new_in_segment(w, h, s, p->first, y, xa, xb, &old_row);
                     if (n == 0) continue;
-                    double per_pixel = 1.0;
-                    if (!p->first) {
-                        uint32_t s2 = 2 * s;
-                        uint32_t y0 = y / s2 * s2;
-                        uint32_t y1 = y0 + s2 < h - 1 ? y0 + s2 : h - 1;
-                        if (old_row || y1 == y0) {
-                            per_pixel = row_mean(f, old_row ? y : y0);
-                        } else {
-                            double t = (double)(y - y0) / (double)(y1 - y0);
-                            per_pixel = (1.0 - t) * row_mean(f, y0) + t * row_mean(f, y1);
-                        }
-                    }
                     uint32_t i = f->row_n++;
                     f->rows[i] = y;
+                    f->rows2[i] = KDRT__NO_ROW;
                     f->xa[i] = xa;
                     f->xb[i] = xb;
-                    f->item_cost[i] = 0.0;
-                    f->item_n[i] = 0;
-                    f->pred[i] = per_pixel * n;
+                    f->item_cost[2 * i] = f->item_cost[2 * i + 1] = 0.0;
+                    f->item_n[2 * i] = f->item_n[2 * i + 1] = 0;
+                    f->pred[i] = predicted_per_pixel(f, p, y, old_row) * n;
+                    uint32_t y1 = y + s;
+                    bool old1;
+                    if (old_row && y1 < band_end && on_grid(y1, h, s)) {
+                        uint32_t n1 = new_in_segment(w, h, s, p->first, y1, xa, xb, &old1);
+                        if (!old1 && n1) {
+                            f->rows2[i] = y1;
+                            f->pred[i] += predicted_per_pixel(f, p, y1, false) * n1;
+                            y = y1;   /* taken */
+                        }
+                    }
                 }
             }
         }
@@ -259,61 +275,115 @@ static bool cancelled(const int32_t *cancel)
  * pixel alone was a 10-15 % overhead on the frame; per group of 8 it is under 2 %. Each pixel
  * of a group gets the group's mean cost: the cost buffer is then exact per row and per group,
  * which is all the planner uses (it sums rows). The cancel flag is read once per group too, so a
- * cancelled level stops within 8 pixels. */
+ * cancelled level stops within 8 pixels. A group is traced as two packets of four rays. */
 #define GROUP 8u
+
+/* Shade the pixels (x[i], y[i]), i < n <= 4, as one packet (kdrt__sample_pixels4, or the centre
+ * rays of the adaptive mode's preview) into the canvas; the same colours as one at a time. */
+static void trace_packet(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const uint32_t *x,
+                         const uint32_t *y, uint32_t n, kdrt__counters *counters)
+{
+    uint32_t px[4], py[4];
+    float cx[4], cy[4], rgb[12];
+    int lanes = (1 << n) - 1;
+    for (uint32_t i = 0; i < 4; i++) {
+        px[i] = x[i < n ? i : 0];
+        py[i] = y[i < n ? i : 0];
+        cx[i] = (float)px[i] + 0.5f;
+        cy[i] = (float)py[i] + 0.5f;
+    }
+    /* The adaptive mode's levels preview with one centre ray (its own pass comes last); the
+     * other modes shade each pixel exactly as kdrt_render() does. */
+    if (ctx->opt.aa_mode == KDRT_AA_ADAPTIVE) {
+        counters->primary += n;
+        kdrt__trace_camera4(ctx, cx, cy, lanes, rgb, counters);
+    } else {
+        kdrt__sample_pixels4(ctx, px, py, lanes, rgb, counters);
+    }
+    for (uint32_t i = 0; i < n; i++) {
+        size_t k = (size_t)py[i] * f->w + px[i];
+        memcpy(f->canvas + 3 * k, rgb + 3 * i, 3 * sizeof(float));
+        f->traced[k]++;
+    }
+}
+
+/* Whether row y of level s traces column x, x in X_s: an old row (one of the previous level)
+ * the odd multiples of s except w - 1, a new row all of X_s. */
+static inline bool row_needs(bool old_row, uint32_t x, uint32_t w, uint32_t s)
+{
+    return !old_row || (x % (2 * s) == s && x != w - 1);
+}
+
+/* The pixels of a trace item in order: the columns of X_s in [xa, xb) left to right, in each
+ * the item's rows top to bottom. */
+typedef struct item_walk {
+    uint32_t w, s, xb, x, r, nrows, ys[2];
+    bool old[2], last_col;
+} item_walk;
+
+static bool item_next(item_walk *it, uint32_t *x, uint32_t *row)
+{
+    for (;;) {
+        if (it->x >= it->xb) {
+            if (!it->last_col) return false;
+            it->x = it->w - 1;   /* the extra last column; the next step leaves the segment */
+            it->last_col = false;
+        }
+        while (it->r < it->nrows) {
+            uint32_t r = it->r++;
+            if (row_needs(it->old[r], it->x, it->w, it->s)) {
+                *x = it->x;
+                *row = r;
+                return true;
+            }
+        }
+        it->r = 0;
+        it->x += it->s;
+    }
+}
 
 static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
                        uint32_t item, const int32_t *cancel, kdrt__counters *counters)
 {
-    uint32_t w = f->w, s = p->spacing, y = f->rows[item], xa = f->xa[item], xb = f->xb[item];
-    bool old_row = !p->first && on_grid(y, f->h, 2 * s);
-    uint32_t step = old_row ? 2 * s : s, r = old_row ? s : 0;
-    uint32_t x0 = xa + (r + step - xa % step) % step;   /* the first x >= xa, x = r mod step */
-    /* the extra last column, when it is in this segment */
-    bool last_col = !old_row && (w - 1) % s != 0 && xa <= w - 1 && w - 1 < xb;
-    bool centre_ray = ctx->opt.aa_mode == KDRT_AA_ADAPTIVE;
-    float *cost_row = f->cost + (size_t)y * w;
-    uint8_t *traced_row = f->traced + (size_t)y * w;
-    float *canvas_row = f->canvas + 3 * (size_t)y * w;
-    double row = 0.0, t = kdrt__now();
-    uint32_t n = 0, group[GROUP], g = 0;
-    for (uint32_t x = x0;; x += step) {
-        bool end = false;
-        if (x >= xb) {
-            if (!last_col) end = true;
-            else {
-                x = w - 1;        /* the extra last column of a new row */
-                last_col = false;
-                step = w;         /* and nothing after it */
-            }
-        } else if (old_row && x == w - 1) {
-            end = true;           /* traced at a coarser level */
+    uint32_t w = f->w, s = p->spacing, xa = f->xa[item];
+    item_walk it;
+    memset(&it, 0, sizeof it);
+    it.w = w;
+    it.s = s;
+    it.xb = f->xb[item];
+    it.x = (xa + s - 1) / s * s;
+    it.ys[0] = f->rows[item];
+    it.ys[1] = f->rows2[item];
+    it.nrows = it.ys[1] == KDRT__NO_ROW ? 1 : 2;
+    for (uint32_t r = 0; r < it.nrows; r++) it.old[r] = !p->first && on_grid(it.ys[r], f->h, 2 * s);
+    /* X_s holds w - 1: the extra last column, when it is in this segment */
+    it.last_col = (w - 1) % s != 0 && xa <= w - 1 && w - 1 < it.xb;
+    double row_time[2] = {0.0, 0.0}, t = kdrt__now();
+    uint32_t row_n[2] = {0, 0};
+    /* Pixels are taken in groups of GROUP (two packets of four), timed together. */
+    for (;;) {
+        uint32_t gx[GROUP], gy[GROUP], gr[GROUP], g = 0;
+        while (g < GROUP && item_next(&it, &gx[g], &gr[g])) {
+            gy[g] = it.ys[gr[g]];
+            g++;
         }
-        if (g == GROUP || (end && g)) {
-            double t1 = kdrt__now();
-            float per = (float)((t1 - t) / g);
-            for (uint32_t k = 0; k < g; k++) cost_row[group[k]] = per;
-            row += t1 - t;
-            t = t1;
-            n += g;
-            g = 0;
+        if (g == 0) break;
+        if (cancelled(cancel)) return false;
+        for (uint32_t k = 0; k < g; k += 4) trace_packet(ctx, f, gx + k, gy + k, g - k < 4 ? g - k : 4, counters);
+        double t1 = kdrt__now();
+        float per = (float)((t1 - t) / g);
+        for (uint32_t k = 0; k < g; k++) {
+            f->cost[(size_t)gy[k] * w + gx[k]] = per;
+            row_time[gr[k]] += per;
+            row_n[gr[k]]++;
         }
-        if (end) break;
-        if (g == 0 && cancelled(cancel)) return false;
-        /* The adaptive mode's levels preview with one centre ray (its own pass comes last);
-         * the other modes shade each pixel exactly as kdrt_render() does. */
-        if (centre_ray) {
-            counters->primary++;
-            kdrt__trace_camera(ctx, (float)x + 0.5f, (float)y + 0.5f, canvas_row + 3 * x, counters);
-        } else {
-            kdrt__sample_pixel(ctx, x, y, canvas_row + 3 * x, counters);
-        }
-        traced_row[x]++;
-        group[g++] = x;
+        t = t1;
     }
     /* Several items (threads) share a row: the row sums are made in kdrt__prog_fold. */
-    f->item_cost[item] = row;
-    f->item_n[item] = n;
+    for (uint32_t r = 0; r < 2; r++) {
+        f->item_cost[2 * item + r] = row_time[r];
+        f->item_n[2 * item + r] = row_n[r];
+    }
     return true;
 }
 
@@ -321,8 +391,12 @@ void kdrt__prog_fold(kdrt__prog_frame *f, const kdrt__phase *p)
 {
     if (p->kind != KDRT__PHASE_TRACE) return;
     for (uint32_t i = 0; i < f->row_n; i++) {
-        f->row_cost[f->rows[i]] += f->item_cost[i];
-        f->row_traced[f->rows[i]] += f->item_n[i];
+        f->row_cost[f->rows[i]] += f->item_cost[2 * i];
+        f->row_traced[f->rows[i]] += f->item_n[2 * i];
+        if (f->rows2[i] != KDRT__NO_ROW) {
+            f->row_cost[f->rows2[i]] += f->item_cost[2 * i + 1];
+            f->row_traced[f->rows2[i]] += f->item_n[2 * i + 1];
+        }
     }
 }
 

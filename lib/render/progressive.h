@@ -29,7 +29,9 @@ typedef struct kdrt__phase {
 } kdrt__phase;
 
 #define KDRT__MAX_PHASES 40
-#define KDRT__TILE 16u        /* TRACE work items: the pixels of one row within a 16-wide tile column */
+#define KDRT__TILE 16u        /* TRACE work items: the pixels of one row, or of a strip of two
+                               * rows, within a 16-wide tile column */
+#define KDRT__NO_ROW UINT32_MAX
 
 typedef struct kdrt__prog_frame {
     uint32_t w, h;
@@ -46,14 +48,15 @@ typedef struct kdrt__prog_frame {
 
     /* Plan of the current phase: work items 0..row_n), split into pieces
      * [piece_start[k], piece_start[k+1]) of about equal predicted time. Item i is row rows[i]
-     * (TRACE: its columns [xa[i], xb[i]), in tile order; INTERP: the band of rows from rows[i];
-     * CORNERS, ADAPTIVE: the whole row). */
-    uint32_t *rows;
+     * (TRACE: its columns [xa[i], xb[i]), in tile order, and with it row rows2[i] unless that
+     * is KDRT__NO_ROW; INTERP: the band of rows from rows[i]; CORNERS, ADAPTIVE: the whole row). */
+    uint32_t *rows, *rows2;
     uint32_t *xa, *xb;
     uint32_t row_n;
     double *pred;             /* predicted seconds per item (scratch) */
-    double *item_cost;        /* TRACE: seconds item i took, and its traced pixels; */
-    uint32_t *item_n;         /*   summed into row_cost / row_traced by kdrt__prog_fold */
+    double *item_cost;        /* TRACE: seconds item i took in rows[i] and rows2[i] (2 per item), */
+    uint32_t *item_n;         /*   and its traced pixels there; summed into row_cost / row_traced
+                               *   by kdrt__prog_fold */
     uint32_t *piece_start;    /* pieces + 1 */
     uint32_t piece_n, piece_capacity;
     double predicted_total;   /* sum of pred over the phase, seconds (0 when unknown) */

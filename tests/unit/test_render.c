@@ -14,6 +14,8 @@
 #include <string.h>
 
 #include "kdrt.h"
+#include "camera/camera.h"
+#include "render/render.h"
 #include "testutil.h"
 
 /* ---------------------------------------------------------------------------------------- */
@@ -884,6 +886,139 @@ static void test_area_and_emissive_lights(void **state)
 /* ---------------------------------------------------------------------------------------- */
 /* Reference images (shared scenes)                                                          */
 
+/* ---------------------------------------------------------------------------------------- */
+/* Packets: kdrt_render() traces rays four at a time (kdrt__trace_camera4); every colour and  */
+/* every ray count must be what kdrt__trace_camera gives one sample at a time.               */
+
+static void packets_match_single(const kdrt_tree *t, const kdrt_camera *cam, const char *what)
+{
+    kdrt_render_options o;
+    kdrt_render_options_init(&o);
+    o.threads = 1;
+    o.aa_mode = KDRT_AA_OFF;
+    kdrt__render_ctx ctx;
+    memset(&ctx, 0, sizeof ctx);
+    ctx.scene = kdrt_tree_scene(t);
+    ctx.accel = kdrt__tree_accel(t);
+    ctx.camera = *cam;
+    ctx.opt = o;
+    assert_int_equal(kdrt__render_ctx_init(&ctx), KDRT_OK);
+    uint32_t w = cam->width, h = cam->height;
+    /* the whole frame: kdrt_render against a per-pixel loop */
+    kdrt_render_stats st;
+    float *img = render(t, cam, &o, &st);
+    kdrt__counters c1;
+    memset(&c1, 0, sizeof c1);
+    size_t bad = 0;
+    for (uint32_t y = 0; y < h; y++)
+        for (uint32_t x = 0; x < w; x++) {
+            float rgb[3];
+            c1.primary++;
+            kdrt__trace_camera(&ctx, (float)x + 0.5f, (float)y + 0.5f, rgb, &c1);
+            if (memcmp(rgb, img + 3 * ((size_t)y * w + x), sizeof rgb)) bad++;
+        }
+    assert_int_equal(c1.primary, st.primary_rays);
+    assert_int_equal(c1.shadow, st.shadow_rays);
+    assert_int_equal(c1.reflection, st.reflection_rays);
+    assert_int_equal(c1.refraction, st.refraction_rays);
+    /* random image points and lane masks */
+    uint64_t z = 99;
+    for (int k = 0; k < 4000; k++) {
+        float x[4], y[4], rgb[12], one[3];
+        int lanes = 1 + (int)(kdrt__mix64(z++) % 15);
+        float cx = (float)(kdrt__mix64(z++) % w), cy = (float)(kdrt__mix64(z++) % h);
+        for (int i = 0; i < 4; i++) {
+            x[i] = cx + (float)(kdrt__mix64(z++) % 1000) * 0.004f;
+            y[i] = cy + (float)(kdrt__mix64(z++) % 1000) * 0.004f;
+        }
+        kdrt__counters c4, cs;
+        memset(&c4, 0, sizeof c4);
+        memset(&cs, 0, sizeof cs);
+        kdrt__trace_camera4(&ctx, x, y, lanes, rgb, &c4);
+        for (int i = 0; i < 4; i++) {
+            if (!((lanes >> i) & 1)) continue;
+            kdrt__trace_camera(&ctx, x[i], y[i], one, &cs);
+            if (memcmp(one, rgb + 3 * i, sizeof one)) bad++;
+        }
+        if (memcmp(&c4, &cs, sizeof cs)) bad++;
+    }
+    print_message("%s: %ux%u frame and 4000 packets, %llu shadow / %llu reflection / %llu refraction rays, "
+                  "%zu differences\n", what, w, h, (unsigned long long)st.shadow_rays,
+                  (unsigned long long)st.reflection_rays, (unsigned long long)st.refraction_rays, bad);
+    assert_int_equal(bad, 0);
+    kdrt__render_ctx_free(&ctx);
+    free(img);
+}
+
+static void test_packets_match_single_rays(void **state)
+{
+    (void)state;
+    /* mirror, glass and a point light, then a spot and an area light added */
+    kdrt_tree *t = edge_scene();
+    kdrt_camera *c = camera(0.5f, 1.6f, 4.0f, 0.0f, 0.6f, 0.0f, 50.0f, 96, 64);
+    packets_match_single(t, c, "edge scene, point light");
+    kdrt_tree_release(t);
+    kdrt_scene *s = new_scene();
+    kdrt_material m;
+    kdrt_material_init(&m);
+    m.specular[0] = m.specular[1] = m.specular[2] = 0.3f;
+    m.shininess = 20;
+    uint32_t grey = add_material(s, &m);
+    kdrt_material gl = glass(1.5f);
+    uint32_t gm = add_material(s, &gl);
+    kdrt_material e;
+    kdrt_material_init(&e);
+    e.emission[0] = e.emission[1] = e.emission[2] = 2.0f;
+    uint32_t em = add_material(s, &e);
+    add_rect(s, 1, 0.0f, -3, 3, -3, 3, 1, grey);
+    add_rect(s, 1, 0.6f, -0.5f, 0.5f, -0.5f, 0.5f, 1, gm);
+    add_rect(s, 1, 0.5f, -0.5f, 0.5f, -0.5f, 0.5f, -1, gm);
+    add_rect(s, 2, -2.0f, -2, 2, 0, 2, 1, grey);
+    add_rect(s, 1, 2.5f, -0.4f, 0.4f, -0.4f, 0.4f, -1, em);
+    kdrt_light l;
+    kdrt_light_init(&l);
+    l.type = KDRT_LIGHT_SPOT;
+    l.position[1] = 3.0f;
+    l.direction[1] = -1.0f;
+    l.cone_angle = 0.6f;
+    l.spot_exponent = 4.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_light_init(&l);
+    l.type = KDRT_LIGHT_AREA;
+    l.position[0] = 1.0f;
+    l.position[1] = 2.0f;
+    l.edge_u[0] = 0.5f;
+    l.edge_v[2] = 0.5f;
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_light_init(&l);
+    l.position[0] = -1.0f;
+    l.position[1] = 2.0f;
+    l.position[2] = 1.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_light_init(&l);
+    l.type = KDRT_LIGHT_TRIANGLES;
+    l.material = em;
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    t = build(s);
+    packets_match_single(t, c, "glass slab, spot + area + point + emissive lights");
+    kdrt_tree_release(t);
+    kdrt_camera_release(c);
+    const char *shared[] = {"showcase/showcase.obj.gz", "cornell-box/CornellBox-Water.obj"};
+    for (int i = 0; i < 2; i++) {
+        char buf[4096];
+        const char *path = kdrt_test_scene_path(shared[i], buf, sizeof buf);
+        if (!path) continue;
+        kdrt_scene *sc = NULL;
+        assert_int_equal(kdrt_scene_load(path, NULL, &sc), KDRT_OK);
+        t = build(sc);
+        kdrt_camera *fc = camera(0, 0, 1, 0, 0, 0, 45.0f, 80, 60);
+        assert_int_equal(kdrt_camera_fit_scene(fc, kdrt_tree_scene(t)), KDRT_OK);
+        packets_match_single(t, fc, shared[i]);
+        kdrt_camera_release(fc);
+        kdrt_tree_release(t);
+    }
+}
+
 static float *read_pfm(const char *path, uint32_t *w, uint32_t *h)
 {
     FILE *f = fopen(path, "rb");
@@ -1082,6 +1217,7 @@ int main(void)
         cmocka_unit_test(test_tiles_match_full_frame),
         cmocka_unit_test(test_adaptive_supersampling),
         cmocka_unit_test(test_area_and_emissive_lights),
+        cmocka_unit_test(test_packets_match_single_rays),
         cmocka_unit_test(test_golden_bunny),
         cmocka_unit_test(test_golden_cornell_water),
         cmocka_unit_test(test_image_write),

@@ -391,6 +391,112 @@ static size_t check_against_brute_force(const kdrt_tree *tree, const kdrt_scene 
     return bad;
 }
 
+/* Packets (kdrt__intersect4 / kdrt__occluded4): every lane must get, bit for bit, the hit of
+ * its ray alone, whatever the other lanes do. Packets of four kinds: coherent ones (one origin,
+ * targets at a vertex, the midpoints and points of its triangle's edges: shared edges and
+ * vertices, where ties between triangles are decided), four rays of one kind from unrelated
+ * seeds (mostly mixed direction signs), random lane masks, and packets with invalid lanes (NaN,
+ * zero direction, tnear > tfar). Returns the disagreements; counts the packets whose valid lanes
+ * share their direction signs (the ones walked together). */
+static kdrt_scene *load_shared(const char *name);
+
+static size_t check_packets(const kdrt_tree *tree, const kdrt_scene *scene, size_t count, uint64_t seed,
+                            size_t *coherent)
+{
+    size_t bad = 0, same = 0;
+    long n = (long)count;
+#pragma omp parallel for schedule(dynamic, 16) reduction(+ : bad, same)
+    for (long i = 0; i < n; i++) {
+        kdrt_ray rays[4];
+        int family = (int)(i % 4), lanes = 15;
+        rng r = {(seed + (uint64_t)i) * 0x2545f4914f6cdd1dull + 7u};
+        rng_u32(&r);
+        if (family == 0 || family == 3) {
+            kdrt_ray base = make_ray(tree, scene, RAY_VERTEX, seed + (uint64_t)i);
+            size_t tri = rng_u32(&r) % scene->triangle_count;
+            const float *v[3];
+            tri_vertices(scene, tri, v);
+            for (int k = 0; k < 4; k++) {
+                float target[3];
+                for (int a = 0; a < 3; a++) {
+                    switch (k) {
+                    case 0: target[a] = v[0][a]; break;
+                    case 1: target[a] = 0.5f * (v[0][a] + v[1][a]); break;
+                    case 2: target[a] = v[1][a] + 0.25f * (v[2][a] - v[1][a]); break;
+                    default: target[a] = (v[0][a] + v[1][a] + v[2][a]) / 3.0f; break;
+                    }
+                }
+                rays[k] = base;
+                for (int a = 0; a < 3; a++) rays[k].dir[a] = target[a] - base.org[a];
+            }
+        } else {
+            for (int k = 0; k < 4; k++)
+                rays[k] = make_ray(tree, scene, (int)((i + k) % RAY_KIND_COUNT), seed + 4 * (uint64_t)i + (uint64_t)k);
+        }
+        if (family == 2) lanes = 1 + (int)(rng_u32(&r) % 15);
+        if (family == 3) {   /* one invalid lane in a coherent packet */
+            kdrt_ray *x = &rays[rng_u32(&r) % 4];
+            switch (rng_u32(&r) % 3) {
+            case 0: x->dir[rng_u32(&r) % 3] = NAN; break;
+            case 1: x->dir[0] = x->dir[1] = x->dir[2] = 0.0f; break;
+            default: x->tnear = 2.0f; x->tfar = 1.0f; break;
+            }
+        }
+        int signs = -1, mixed = 0;
+        for (int k = 0; k < 4; k++) {
+            if (!((lanes >> k) & 1)) continue;
+            int sk = (signbit(rays[k].dir[0]) ? 1 : 0) | (signbit(rays[k].dir[1]) ? 2 : 0) | (signbit(rays[k].dir[2]) ? 4 : 0);
+            if (signs >= 0 && sk != signs) mixed = 1;
+            signs = sk;
+        }
+        same += (size_t)!mixed;
+        kdrt_hit h4[4];
+        memset(h4, 0xa5, sizeof h4);
+        int m = kdrt__intersect4(tree, rays, lanes, h4);
+        int o = kdrt__occluded4(tree, rays, lanes);
+        for (int k = 0; k < 4; k++) {
+            if (!((lanes >> k) & 1)) continue;
+            kdrt_hit h1;
+            int f = kdrt__intersect(tree, &rays[k], &h1);
+            if (memcmp(&h1, &h4[k], sizeof h1) != 0 || f != ((m >> k) & 1)) {
+                if (bad < 5)
+                    fprintf(stderr, "packet %ld lane %d (family %d, lanes %x): alone prim %u t %.9g, in the packet prim %u t %.9g\n",
+                            i, k, family, lanes, h1.prim, h1.t, h4[k].prim, h4[k].t);
+                bad++;
+            }
+            if (kdrt__occluded(tree, &rays[k]) != ((o >> k) & 1)) bad++;
+        }
+        if ((m | o) & ~lanes) bad++;   /* no answer outside the mask */
+    }
+    *coherent = same;
+    return bad;
+}
+
+static void test_packets(void **state)
+{
+    (void)state;
+    kdrt_scene *ico = make_icosphere(4);
+    test_tree ti = test_tree_new(ico, 0);
+    size_t coherent = 0, bad = check_packets(ti.tree, ico, 20000, 5, &coherent);
+    print_message("icosphere: 20000 packets, %zu with shared signs, %zu disagreements\n", coherent, bad);
+    assert_int_equal(bad, 0);
+    assert_true(coherent > 20000 / 4);
+    test_tree_free(&ti);
+    kdrt_scene_release(ico);
+    const char *names[] = {"stanford-bunny.obj", "dragon.obj", "sibenik/sibenik.obj", "cornell-box/CornellBox-Original.obj"};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++) {
+        kdrt_scene *s = load_shared(names[i]);
+        if (!s) continue;
+        test_tree tt = test_tree_new(s, 0);
+        bad = check_packets(tt.tree, s, 20000, 77u * i, &coherent);
+        print_message("%s: 20000 packets, %zu with shared signs, %zu disagreements\n", names[i], coherent, bad);
+        assert_int_equal(bad, 0);
+        assert_true(coherent > 20000 / 4);
+        test_tree_free(&tt);
+        kdrt_scene_release(s);
+    }
+}
+
 /* ------------------------------------------------------------------------------------------ */
 /* Watertightness                                                                              */
 /* ------------------------------------------------------------------------------------------ */
@@ -808,7 +914,7 @@ static void test_batches(void **state)
     kdrt_scene *scene = make_icosphere(4);
     test_tree tt = test_tree_new(scene, 0);
     const kdrt_tree *tree = tt.tree;
-    enum { N = 5000 };
+    enum { N = 5001 };   /* not a multiple of 4: a batch ends in a partial packet */
     float *org = malloc(N * 3 * sizeof *org), *dir = malloc(N * 3 * sizeof *dir);
     float *tn = malloc(N * sizeof *tn), *tf = malloc(N * sizeof *tf);
     for (int i = 0; i < N; i++) {
@@ -1077,6 +1183,7 @@ int main(void)
         cmocka_unit_test(test_median_tree_on_bunny),
         cmocka_unit_test(test_t_accuracy_on_interior),
         cmocka_unit_test(test_shared_meshes_against_brute_force),
+        cmocka_unit_test(test_packets),
     };
     if (getenv("KDRT_TEST_MESH")) cmocka_set_test_filter("test_shared_meshes_against_brute_force");
     return cmocka_run_group_tests(tests, NULL, NULL);
