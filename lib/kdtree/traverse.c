@@ -44,7 +44,16 @@
  * callgrind: 2050 instructions per ray on dragon-1600k (128^2 rays), 76% in the walk, 23% in
  * the leaves; the inner-node loop is now most of the time. Measured and dropped: eight
  * triangles at once with AVX (-march=native): +1-3%, not worth a second code path with
- * run-time dispatch; the sign bits in a register instead of a per-axis array (+1%, noise). */
+ * run-time dispatch; the sign bits in a register instead of a per-axis array (+1%, noise).
+ *
+ * Packets (traverse4 below): four rays walked together, each getting bit for bit its one-ray
+ * hit. The renderer and the batch queries use them. On 512^2 primary rays in 2 x 2 pixel blocks,
+ * one thread, same run (a driver over kdrt__intersect4, best of 3; the machine is noisy):
+ * bunny x1.6-1.8, dragon x1.5-1.7, dragon-1600k x1.2-1.4 over one ray at a time; random rays
+ * (mixed signs, so one at a time) x0.9-1.0. In steps: the shared walk alone x1.3-1.4; testing each
+ * leaf triangle against the four rays at once (leaf_rays4) instead of leaf4 once per ray, when
+ * the rays share the dominant axis, and the ray setup done for the four rays in SSE lanes,
+ * brought the rest. */
 #include "kdtree/traverse.h"
 
 #include <float.h>
