@@ -205,6 +205,31 @@ static inline __attribute__((always_inline)) void edges4(const __m128 *c, const 
     *W = _mm_sub_ps(_mm_mul_ps(Bx, Ay), _mm_mul_ps(By, Ax));
 }
 
+/* edges4 for the permutation of the dominant axis kz (constant per ray: predicted). */
+static inline __attribute__((always_inline)) void edges4_kz(const __m128 *c, const wt4 *q, __m128 *U,
+                                                            __m128 *V, __m128 *W)
+{
+    switch (q->kz) {
+    case 0: edges4(c, q, 1, 2, 0, U, V, W); break;
+    case 1: edges4(c, q, 2, 0, 1, U, V, W); break;
+    default: edges4(c, q, 0, 1, 2, U, V, W); break;
+    }
+}
+
+/* The one-triangle test's decisions for the lanes: reject UV < 0; if |UV W| > 0, reject when
+ * the signs of U and W differ (pass otherwise), else (0, NaN, underflow) decide exactly. */
+static inline __attribute__((always_inline)) void decide4(__m128 U, __m128 V, __m128 W, int lanes, int *pass,
+                                                          int *exact)
+{
+    const __m128 UV = _mm_mul_ps(U, V);
+    const __m128 abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
+    const int reject = _mm_movemask_ps(_mm_cmplt_ps(UV, _mm_setzero_ps()));
+    const int common = _mm_movemask_ps(_mm_cmpgt_ps(_mm_and_ps(_mm_mul_ps(UV, W), abs_mask), _mm_setzero_ps()));
+    const int sign_differs = _mm_movemask_ps(_mm_xor_ps(U, W));
+    *pass = lanes & ~reject & common & ~sign_differs;
+    *exact = lanes & ~reject & ~common;
+}
+
 static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, const uint32_t *ids,
                                                        uint32_t n, const kdrt__wt_ray *r, const wt4 *q,
                                                        const int any, float tnear, float *best_t,
@@ -229,21 +254,9 @@ static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, co
     c[8] = _mm_movelh_ps(_mm_unpacklo_ps(_mm_load_ss(p[0] + 8), _mm_load_ss(p[1] + 8)),
                          _mm_unpacklo_ps(_mm_load_ss(p[2] + 8), _mm_load_ss(p[3] + 8)));   /* cz */
     __m128 U, V, W;
-    switch (q->kz) {   /* constant per ray: predicted */
-    case 0: edges4(c, q, 1, 2, 0, &U, &V, &W); break;
-    case 1: edges4(c, q, 2, 0, 1, &U, &V, &W); break;
-    default: edges4(c, q, 0, 1, 2, &U, &V, &W); break;
-    }
-    /* the one-triangle test's decisions: reject UV < 0; if |UV W| > 0, reject when the signs of
-     * U and W differ, else (0, NaN, underflow) decide exactly */
-    const __m128 UV = _mm_mul_ps(U, V);
-    const __m128 abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
-    const int lanes = (1 << n) - 1;
-    const int reject = _mm_movemask_ps(_mm_cmplt_ps(UV, _mm_setzero_ps()));
-    const int common = _mm_movemask_ps(_mm_cmpgt_ps(_mm_and_ps(_mm_mul_ps(UV, W), abs_mask), _mm_setzero_ps()));
-    const int sign_differs = _mm_movemask_ps(_mm_xor_ps(U, W));
-    const int pass = lanes & ~reject & common & ~sign_differs;
-    const int exact = lanes & ~reject & ~common;
+    edges4_kz(c, q, &U, &V, &W);
+    int pass, exact;
+    decide4(U, V, W, (1 << n) - 1, &pass, &exact);
     int m = pass | exact;
     if (KDRT__LIKELY(m == 0)) return 0;
     float Us[4], Vs[4], Ws[4];
@@ -304,24 +317,15 @@ static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tri
                                                             float *best_u, float *best_v,
                                                             uint32_t *best_prim)
 {
-    const __m128 abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
     int found = 0;
     for (uint32_t j = 0; j < count && m; j++) {
         const float *p = tris[ids[j]].data;
         __m128 c[9];
         for (int k = 0; k < 9; k++) c[k] = _mm_set1_ps(p[k]);
         __m128 U, V, W;
-        switch (qp->kz) {
-        case 0: edges4(c, qp, 1, 2, 0, &U, &V, &W); break;
-        case 1: edges4(c, qp, 2, 0, 1, &U, &V, &W); break;
-        default: edges4(c, qp, 0, 1, 2, &U, &V, &W); break;
-        }
-        const __m128 UV = _mm_mul_ps(U, V);
-        const int reject = _mm_movemask_ps(_mm_cmplt_ps(UV, _mm_setzero_ps()));
-        const int common = _mm_movemask_ps(_mm_cmpgt_ps(_mm_and_ps(_mm_mul_ps(UV, W), abs_mask), _mm_setzero_ps()));
-        const int sign_differs = _mm_movemask_ps(_mm_xor_ps(U, W));
-        const int pass = m & ~reject & common & ~sign_differs;
-        const int exact = m & ~reject & ~common;
+        edges4_kz(c, qp, &U, &V, &W);
+        int pass, exact;
+        decide4(U, V, W, m, &pass, &exact);
         int h = pass | exact;
         if (KDRT__LIKELY(h == 0)) continue;
         float Us[4], Vs[4], Ws[4];
