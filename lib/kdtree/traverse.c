@@ -267,6 +267,10 @@ static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, co
     while (m) {
         const int i = __builtin_ctz((unsigned)m);
         m &= m - 1;
+        /* The closest hit so far met again in another leaf (perfect splits reference a triangle
+         * in every cell it overlaps): the test would give the same t, u, v bit for bit, and
+         * updating with them changes nothing, so skip it (its t, in double, is the costly part). */
+        if (!any && ids[i] == *best_prim) continue;
         float t, u, v;
         const int h = (exact >> i) & 1
                           ? kdrt__tri_hit_watertight(&tris[ids[i]], r, tnear, *best_t, &t, &u, &v)
@@ -321,7 +325,17 @@ static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tri
     for (uint32_t j = 0; j < count && m; j++) {
         const float *p = tris[ids[j]].data;
         __m128 c[9];
-        for (int k = 0; k < 9; k++) c[k] = _mm_set1_ps(p[k]);
+        /* three loads and a shuffle per coordinate (ax ay az bx | by bz cx cy | cz -) */
+        const __m128 r0 = _mm_loadu_ps(p), r1 = _mm_loadu_ps(p + 4), r2 = _mm_load_ss(p + 8);
+        c[0] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(0, 0, 0, 0));
+        c[1] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(1, 1, 1, 1));
+        c[2] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(2, 2, 2, 2));
+        c[3] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(3, 3, 3, 3));
+        c[4] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(0, 0, 0, 0));
+        c[5] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(1, 1, 1, 1));
+        c[6] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(2, 2, 2, 2));
+        c[7] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(3, 3, 3, 3));
+        c[8] = _mm_shuffle_ps(r2, r2, _MM_SHUFFLE(0, 0, 0, 0));
         __m128 U, V, W;
         edges4_kz(c, qp, &U, &V, &W);
         int pass, exact;
@@ -335,6 +349,7 @@ static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tri
         while (h) {
             const int l = __builtin_ctz((unsigned)h);
             h &= h - 1;
+            if (!any && ids[j] == best_prim[l]) continue;   /* met again: see leaf4 */
             float t, u, v;
             const int hit = (exact >> l) & 1
                                 ? kdrt__tri_hit_watertight(&tris[ids[j]], &tr[l], rays[l].tnear, best_t[l], &t, &u, &v)
