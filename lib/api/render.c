@@ -73,9 +73,20 @@ static int tree_occluded4(const void *ctx, const kdrt_ray *rays, int lanes)
     return kdrt__occluded4((const kdrt_tree *)ctx, rays, lanes);
 }
 
+static int tree_intersect16(const void *ctx, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+{
+    return kdrt__intersect16((const kdrt_tree *)ctx, rays, lanes, hits);
+}
+
+static int tree_occluded16(const void *ctx, const kdrt_ray *rays, int lanes)
+{
+    return kdrt__occluded16((const kdrt_tree *)ctx, rays, lanes);
+}
+
 kdrt__accel kdrt__tree_accel(const kdrt_tree *tree)
 {
-    kdrt__accel a = {tree, tree_intersect, tree_occluded, tree_intersect4, tree_occluded4};
+    kdrt__accel a = {tree, tree_intersect, tree_occluded, tree_intersect4, tree_occluded4, tree_intersect16,
+                     tree_occluded16};
     return a;
 }
 

@@ -57,6 +57,7 @@
 #include "kdtree/traverse.h"
 
 #include <float.h>
+#include <string.h>
 #if defined(__SSE2__)
 #  include <emmintrin.h>
 #  define KDRT__LEAF4 1
@@ -532,25 +533,24 @@ done:
  * best t. Lanes headed for an empty leaf drop out at once (visiting it does nothing), and B lanes
  * update tmin or tmax as traverse() does when it skips that leaf. Leaves run leaf4 once per
  * active lane, against that lane's best t. */
-typedef struct packet_entry {
-    __m128 tmin, tmax;
-    uint32_t node;
-    int cond, uncond;   /* lane masks */
-} packet_entry;
+/* The one-ray setup (ray_setup_init) of four rays at once, one ray per lane: the same
+ * operations in the same order (its axes' lanes become registers here, its horizontal max / min
+ * a fixed sequence of the same max / min), so every lane gets the values of the one-ray setup.
+ * Idle lanes read the first active ray. */
+typedef struct group_setup {
+    __m128 O[3], INV[3], SL[3], TMIN, TMAX, TFAR;
+    int valid;
+    int neg[3];   /* sign bits of the direction per axis, -0 included */
+} group_setup;
 
-static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree, const int any,
-                                                           const kdrt_ray *rays, int lanes,
-                                                           kdrt_hit *hits)
+static inline __attribute__((always_inline)) void group_setup_init(const kdrt_tree *tree, const kdrt_ray *rays,
+                                                                   int lanes, group_setup *g)
 {
-    const kdrt__tri *tris = tree->tris;
-    if (tree->node_count == 0 || tree->triangle_count == 0 || !lanes) return 0;
-    /* ray_setup_init for the four rays at once, one ray per lane: the same operations in the
-     * same order (its axes' lanes become registers here, its horizontal max / min a fixed
-     * sequence of the same max / min), so every lane gets the values of the one-ray setup. Idle
-     * lanes read the first active ray. */
+    g->valid = 0;
+    if (!lanes) return;
     const kdrt_ray *rp[4];
     for (int i = 0; i < 4; i++) rp[i] = (lanes >> i) & 1 ? &rays[i] : &rays[__builtin_ctz((unsigned)lanes)];
-    __m128 O[3], D[3], TNEAR, TFAR;
+    __m128 *O = g->O, *D = g->INV, TNEAR;   /* INV holds the directions until they are inverted */
     O[0] = _mm_loadu_ps(rp[0]->org);
     O[1] = _mm_loadu_ps(rp[1]->org);
     O[2] = _mm_loadu_ps(rp[2]->org);
@@ -559,59 +559,102 @@ static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree
     D[0] = _mm_loadu_ps(rp[0]->dir);
     D[1] = _mm_loadu_ps(rp[1]->dir);
     D[2] = _mm_loadu_ps(rp[2]->dir);
-    TFAR = _mm_loadu_ps(rp[3]->dir);
-    _MM_TRANSPOSE4_PS(D[0], D[1], D[2], TFAR);
+    g->TFAR = _mm_loadu_ps(rp[3]->dir);
+    _MM_TRANSPOSE4_PS(D[0], D[1], D[2], g->TFAR);
     const __m128 absm = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
     const __m128 inf = _mm_set1_ps(INFINITY), zero = _mm_setzero_ps();
     const __m128 om = _mm_add_ps(_mm_add_ps(_mm_and_ps(O[0], absm), _mm_and_ps(O[1], absm)), _mm_and_ps(O[2], absm));
     const __m128 dm = _mm_add_ps(_mm_add_ps(_mm_and_ps(D[0], absm), _mm_and_ps(D[1], absm)), _mm_and_ps(D[2], absm));
     int valid = lanes & _mm_movemask_ps(_mm_and_ps(_mm_and_ps(_mm_cmplt_ps(om, inf), _mm_cmpgt_ps(dm, zero)),
-                                                   _mm_and_ps(_mm_cmplt_ps(dm, inf), _mm_cmple_ps(TNEAR, TFAR))));
-    __m128 INV[3], SL[3], T0[3], T1[3];
-    uint32_t sign[3];
+                                                   _mm_and_ps(_mm_cmplt_ps(dm, inf), _mm_cmple_ps(TNEAR, g->TFAR))));
+    __m128 T0[3], T1[3];
     for (int a = 0; a < 3; a++) {
         const __m128 LO = _mm_set1_ps(tree->bounds_min[a]), HI = _mm_set1_ps(tree->bounds_max[a]);
         const __m128 par = _mm_cmpeq_ps(D[a], zero);
         valid &= ~_mm_movemask_ps(_mm_and_ps(par, _mm_or_ps(_mm_cmplt_ps(O[a], LO), _mm_cmpgt_ps(O[a], HI))));
-        INV[a] = _mm_div_ps(_mm_set1_ps(1.0f), D[a]);
+        g->neg[a] = _mm_movemask_ps(D[a]);
+        const __m128 INV = _mm_div_ps(_mm_set1_ps(1.0f), D[a]);
         const __m128 M = _mm_max_ps(_mm_max_ps(_mm_and_ps(O[a], absm), _mm_and_ps(LO, absm)), _mm_and_ps(HI, absm));
-        SL[a] = _mm_andnot_ps(par, _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(8.0f * FLT_EPSILON), M), _mm_and_ps(INV[a], absm)));
-        const __m128 TA = _mm_mul_ps(_mm_sub_ps(LO, O[a]), INV[a]), TB = _mm_mul_ps(_mm_sub_ps(HI, O[a]), INV[a]);
-        __m128 TN = _mm_sub_ps(_mm_min_ps(TA, TB), SL[a]), TF = _mm_add_ps(_mm_max_ps(TB, TA), SL[a]);
+        g->SL[a] = _mm_andnot_ps(par, _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(8.0f * FLT_EPSILON), M), _mm_and_ps(INV, absm)));
+        const __m128 TA = _mm_mul_ps(_mm_sub_ps(LO, O[a]), INV), TB = _mm_mul_ps(_mm_sub_ps(HI, O[a]), INV);
+        __m128 TN = _mm_sub_ps(_mm_min_ps(TA, TB), g->SL[a]), TF = _mm_add_ps(_mm_max_ps(TB, TA), g->SL[a]);
         TN = _mm_or_ps(_mm_and_ps(par, _mm_set1_ps(-INFINITY)), _mm_andnot_ps(par, TN));
         TF = _mm_or_ps(_mm_and_ps(par, inf), _mm_andnot_ps(par, TF));
         T0[a] = _mm_max_ps(TN, TNEAR);
-        T1[a] = _mm_min_ps(TF, TFAR);
-        sign[a] = (uint32_t)_mm_movemask_ps(D[a]);   /* sign bits, -0 included */
+        T1[a] = _mm_min_ps(TF, g->TFAR);
+        D[a] = INV;
     }
     /* the one-ray setup's fourth lane, a parallel slab that holds the origin */
-    const __m128 T0w = _mm_max_ps(_mm_set1_ps(-INFINITY), TNEAR), T1w = _mm_min_ps(inf, TFAR);
-    __m128 TMIN = _mm_max_ps(_mm_max_ps(T0[0], T0[1]), _mm_max_ps(T0[2], T0w));
-    __m128 TMAX = _mm_min_ps(_mm_min_ps(T1[0], T1[1]), _mm_min_ps(T1[2], T1w));
-    valid &= _mm_movemask_ps(_mm_cmple_ps(TMIN, TMAX));
+    const __m128 T0w = _mm_max_ps(_mm_set1_ps(-INFINITY), TNEAR), T1w = _mm_min_ps(inf, g->TFAR);
+    g->TMIN = _mm_max_ps(_mm_max_ps(T0[0], T0[1]), _mm_max_ps(T0[2], T0w));
+    g->TMAX = _mm_min_ps(_mm_min_ps(T1[0], T1[1]), _mm_min_ps(T1[2], T1w));
+    g->valid = valid & _mm_movemask_ps(_mm_cmple_ps(g->TMIN, g->TMAX));
+}
+
+/* All-ones in the lanes of a 4-bit mask. */
+static inline __m128 lanes_of(int mask)
+{
+    return _mm_castsi128_ps(_mm_cmpgt_epi32(_mm_and_si128(_mm_set1_epi32(mask), _mm_setr_epi32(1, 2, 4, 8)),
+                                            _mm_setzero_si128()));
+}
+
+#define PACKET_GROUPS 4   /* most groups of four rays in one packet */
+
+typedef struct packet_entry {
+    __m128 tmin[PACKET_GROUPS], tmax[PACKET_GROUPS];
+    uint32_t node;
+    int cond, uncond;   /* lane masks */
+} packet_entry;
+
+/* The packet walk over G groups of four rays (lane 4 g + i is rays[4 g + i]); returns the mask
+ * of lanes hit, or -1 when the rays do not share their direction signs or the stack overflows
+ * (then nothing was written). */
+static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree *tree, const int any,
+                                                                 const int G, const kdrt_ray *rays,
+                                                                 int lanes, kdrt_hit *hits)
+{
+    const kdrt__tri *tris = tree->tris;
+    if (tree->node_count == 0 || tree->triangle_count == 0 || !lanes) return 0;
+    group_setup gs[PACKET_GROUPS];
+    int valid = 0;
+    for (int g = 0; g < G; g++) {
+        group_setup_init(tree, rays + 4 * g, (lanes >> (4 * g)) & 15, &gs[g]);
+        valid |= gs[g].valid << (4 * g);
+    }
     if (!valid) return 0;
+    uint32_t sign[3];
     for (int a = 0; a < 3; a++) {
         /* the near child is the same for every lane only if they share the direction's signs */
-        const uint32_t neg = sign[a] & (uint32_t)valid;
-        if (neg != 0 && neg != (uint32_t)valid) return -1;
+        int neg = 0;
+        for (int g = 0; g < G; g++) neg |= (gs[g].neg[a] & gs[g].valid) << (4 * g);
+        if (neg != 0 && neg != valid) return -1;
         sign[a] = neg != 0;
     }
-    kdrt__wt_ray tr[4];
-    wt4 q[4];
-    float best_t[4], best_u[4] = {0, 0, 0, 0}, best_v[4] = {0, 0, 0, 0};
-    uint32_t best_prim[4] = {KDRT_INVALID_ID, KDRT_INVALID_ID, KDRT_INVALID_ID, KDRT_INVALID_ID};
-    _mm_storeu_ps(best_t, TFAR);
-    bool same_kz = true;
-    int kz0 = -1;
-    for (int i = 0; i < 4; i++) {
-        if (!((valid >> i) & 1)) continue;
-        kdrt__wt_ray_init(&tr[i], rays[i].org, rays[i].dir);
-        wt4_init(&q[i], &tr[i]);
-        if (kz0 < 0) kz0 = q[i].kz;
-        same_kz = same_kz && q[i].kz == kz0;
+    kdrt__wt_ray tr[4 * PACKET_GROUPS];
+    wt4 q[4 * PACKET_GROUPS], qp[PACKET_GROUPS];
+    float best_t[4 * PACKET_GROUPS], best_u[4 * PACKET_GROUPS], best_v[4 * PACKET_GROUPS];
+    uint32_t best_prim[4 * PACKET_GROUPS];
+    bool same_kz[PACKET_GROUPS];
+    __m128 TMIN[PACKET_GROUPS], TMAX[PACKET_GROUPS];
+    for (int g = 0; g < G; g++) {
+        _mm_storeu_ps(best_t + 4 * g, gs[g].TFAR);
+        TMIN[g] = gs[g].TMIN;
+        TMAX[g] = gs[g].TMAX;
+        same_kz[g] = true;
+        int kz0 = -1;
+        for (int i = 4 * g; i < 4 * g + 4; i++) {
+            best_u[i] = best_v[i] = 0.0f;
+            best_prim[i] = KDRT_INVALID_ID;
+            if (!((valid >> i) & 1)) continue;
+            kdrt__wt_ray_init(&tr[i], rays[i].org, rays[i].dir);
+            wt4_init(&q[i], &tr[i]);
+            if (kz0 < 0) kz0 = q[i].kz;
+            same_kz[g] = same_kz[g] && q[i].kz == kz0;
+        }
+        same_kz[g] = same_kz[g] && gs[g].valid;
+        if (same_kz[g]) wt4_lanes(&qp[g], q + 4 * g, gs[g].valid);
+        else memset(&qp[g], 0, sizeof qp[g]);   /* unused */
     }
-    wt4 qp;
-    if (same_kz) wt4_lanes(&qp, q, valid);
     const kdrt__node *nodes = tree->nodes;
     const uint32_t *refs = tree->leaf_refs;
     packet_entry stack[KDRT__TRAVERSE_STACK];
@@ -623,12 +666,19 @@ static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree
         kdrt__node n = nodes[idx];
         uint32_t axis = n.bits & 3u;
         while (axis != KDRT__NODE_LEAF) {
-            const __m128 TS = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(n.word.split), O[axis]), INV[axis]);
+            const __m128 split = _mm_set1_ps(n.word.split);
+            __m128 TS[PACKET_GROUPS];
+            int F = 0, N = 0;
+            for (int g = 0; g < G; g++) {
+                TS[g] = _mm_mul_ps(_mm_sub_ps(split, gs[g].O[axis]), gs[g].INV[axis]);
+                F |= _mm_movemask_ps(_mm_cmplt_ps(TS[g], _mm_sub_ps(TMIN[g], gs[g].SL[axis]))) << (4 * g);
+                N |= _mm_movemask_ps(_mm_cmpgt_ps(TS[g], _mm_add_ps(TMAX[g], gs[g].SL[axis]))) << (4 * g);
+            }
+            F &= m;
+            N &= m & ~F;
+            const int B = m & ~F & ~N;
             const uint32_t first = n.bits >> 2;
             const uint32_t near = first + sign[axis], far = first + (sign[axis] ^ 1u);
-            const int F = m & _mm_movemask_ps(_mm_cmplt_ps(TS, _mm_sub_ps(TMIN, SL[axis])));
-            const int N = m & ~F & _mm_movemask_ps(_mm_cmpgt_ps(TS, _mm_add_ps(TMAX, SL[axis])));
-            const int B = m & ~F & ~N;
             if (KDRT__LIKELY(!B)) {
                 /* every lane on one side: intervals unchanged; an empty leaf is visited as
                  * traverse() visits it (it does nothing) */
@@ -638,9 +688,11 @@ static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree
                     idx = far;
                 } else {
                     if (KDRT__UNLIKELY(sp == KDRT__TRAVERSE_STACK)) return -1;
+                    for (int g = 0; g < G; g++) {
+                        stack[sp].tmin[g] = TMIN[g];
+                        stack[sp].tmax[g] = TMAX[g];
+                    }
                     stack[sp].node = far;
-                    stack[sp].tmin = TMIN;
-                    stack[sp].tmax = TMAX;
                     stack[sp].cond = 0;
                     stack[sp].uncond = F;
                     sp++;
@@ -652,29 +704,34 @@ static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree
                 continue;
             }
             const bool near_empty = is_empty_leaf(nodes[near]), far_empty = is_empty_leaf(nodes[far]);
-            /* all-ones in the B lanes */
-            const __m128 BM = _mm_castsi128_ps(_mm_cmpgt_epi32(
-                _mm_and_si128(_mm_set1_epi32(B), _mm_setr_epi32(1, 2, 4, 8)), _mm_setzero_si128()));
-            const __m128 far_tmin = _mm_or_ps(_mm_and_ps(BM, _mm_max_ps(_mm_sub_ps(TS, SL[axis]), TMIN)),
-                                              _mm_andnot_ps(BM, TMIN));
             const int go_near = near_empty ? 0 : N | B;
             const int go_far = far_empty ? 0 : F | B;
+            __m128 far_tmin[PACKET_GROUPS], BM[PACKET_GROUPS];
+            for (int g = 0; g < G; g++) {
+                BM[g] = lanes_of(B >> (4 * g));
+                far_tmin[g] = _mm_or_ps(_mm_and_ps(BM[g], _mm_max_ps(_mm_sub_ps(TS[g], gs[g].SL[axis]), TMIN[g])),
+                                        _mm_andnot_ps(BM[g], TMIN[g]));
+            }
             if (go_near && go_far) {
                 if (KDRT__UNLIKELY(sp == KDRT__TRAVERSE_STACK)) return -1;
+                for (int g = 0; g < G; g++) {
+                    stack[sp].tmin[g] = far_tmin[g];
+                    stack[sp].tmax[g] = TMAX[g];
+                }
                 stack[sp].node = far;
-                stack[sp].tmin = far_tmin;
-                stack[sp].tmax = TMAX;
                 stack[sp].cond = B;
                 stack[sp].uncond = F;
                 sp++;
             }
             if (go_near) {
-                const __m128 HI = _mm_add_ps(TS, SL[axis]);
-                TMAX = _mm_or_ps(_mm_and_ps(BM, _mm_min_ps(HI, TMAX)), _mm_andnot_ps(BM, TMAX));
+                for (int g = 0; g < G; g++) {
+                    const __m128 HI = _mm_add_ps(TS[g], gs[g].SL[axis]);
+                    TMAX[g] = _mm_or_ps(_mm_and_ps(BM[g], _mm_min_ps(HI, TMAX[g])), _mm_andnot_ps(BM[g], TMAX[g]));
+                }
                 m = go_near;
                 idx = near;
             } else if (go_far) {
-                TMIN = far_tmin;
+                for (int g = 0; g < G; g++) TMIN[g] = far_tmin[g];
                 m = go_far;
                 idx = far;
             } else {
@@ -685,18 +742,21 @@ static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree
             axis = n.bits & 3u;
         }
 
-        if (m) {
-            const uint32_t count = n.word.prim_count;
-            const uint32_t *leaf = refs + (n.bits >> 2);
-            if (same_kz && (m & (m - 1))) {   /* two lanes or more */
-                const int h = leaf_rays4(tris, leaf, count, tr, &qp, m, any, rays, best_t, best_u, best_v, best_prim);
+        const uint32_t count = n.word.prim_count;
+        const uint32_t *leaf = refs + (n.bits >> 2);
+        for (int g = 0; g < G && m; g++) {
+            const int mg = (m >> (4 * g)) & 15, o = 4 * g;
+            if (!mg) continue;
+            if (same_kz[g] && (mg & (mg - 1))) {   /* two lanes or more */
+                const int h = leaf_rays4(tris, leaf, count, tr + o, &qp[g], mg, any, rays + o, best_t + o,
+                                         best_u + o, best_v + o, best_prim + o);
                 if (any && h) {
-                    done |= h;
+                    done |= h << o;
                     for (int i = 0; i < 4; i++)
-                        if ((h >> i) & 1) best_prim[i] = 0;   /* any hit: only "hit" matters */
+                        if ((h >> i) & 1) best_prim[o + i] = 0;   /* any hit: only "hit" matters */
                 }
-            } else for (int lm = m; lm; lm &= lm - 1) {
-                const int l = __builtin_ctz((unsigned)lm);
+            } else for (int lm = mg; lm; lm &= lm - 1) {
+                const int l = o + __builtin_ctz((unsigned)lm);
                 for (uint32_t i = 0; i < count; i += 4) {
                     const uint32_t k = count - i < 4 ? count - i : 4;
                     if (leaf4(tris, leaf + i, k, &tr[l], &q[l], any, rays[l].tnear, &best_t[l],
@@ -714,8 +774,12 @@ static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree
             if (sp == 0) goto finished;
             sp--;
             int resume = stack[sp].uncond | stack[sp].cond;
-            if (!any)
-                resume &= ~(stack[sp].cond & _mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(best_t), stack[sp].tmin)));
+            if (!any) {
+                int late = 0;
+                for (int g = 0; g < G; g++)
+                    late |= _mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(best_t + 4 * g), stack[sp].tmin[g])) << (4 * g);
+                resume &= ~(stack[sp].cond & late);
+            }
             resume &= ~done;
             if (resume) {
                 m = resume;
@@ -723,13 +787,15 @@ static inline __attribute__((always_inline)) int traverse4(const kdrt_tree *tree
             }
         }
         idx = stack[sp].node;
-        TMIN = stack[sp].tmin;
-        TMAX = stack[sp].tmax;
+        for (int g = 0; g < G; g++) {
+            TMIN[g] = stack[sp].tmin[g];
+            TMAX[g] = stack[sp].tmax[g];
+        }
     }
 finished:
     {
         int found = 0;
-        for (int i = 0; i < 4; i++) {
+        for (int i = 0; i < 4 * G; i++) {
             if (!((lanes >> i) & 1)) continue;
             if (best_prim[i] == KDRT_INVALID_ID) continue;
             found |= 1 << i;
@@ -785,7 +851,7 @@ int kdrt__intersect4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdr
 {
     int found = -1;
 #if KDRT__LEAF4
-    found = traverse4(tree, 0, rays, lanes, hits);
+    found = traverse_packet(tree, 0, 1, rays, lanes, hits);
 #endif
     if (found < 0) {   /* mixed direction signs or a stack overflow: one ray at a time */
         found = 0;
@@ -802,7 +868,7 @@ int kdrt__occluded4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
 {
     int found = -1;
 #if KDRT__LEAF4
-    found = traverse4(tree, 1, rays, lanes, NULL);
+    found = traverse_packet(tree, 1, 1, rays, lanes, NULL);
 #endif
     if (found < 0) {
         found = 0;
@@ -810,5 +876,36 @@ int kdrt__occluded4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
             if ((lanes >> i) & 1 && traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 1, &rays[i], NULL))
                 found |= 1 << i;
     }
+    return found;
+}
+
+int kdrt__intersect16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+{
+    int found = -1;
+#if KDRT__LEAF4
+    found = traverse_packet(tree, 0, PACKET_GROUPS, rays, lanes, hits);
+#endif
+    if (found >= 0) {
+        for (int i = 0; i < 16; i++)
+            if ((lanes >> i) & 1 && !((found >> i) & 1)) set_miss(&hits[i]);
+        return found;
+    }
+    found = 0;   /* the groups of four on their own */
+    for (int g = 0; g < 4; g++)
+        if ((lanes >> (4 * g)) & 15)
+            found |= kdrt__intersect4(tree, rays + 4 * g, (lanes >> (4 * g)) & 15, hits + 4 * g) << (4 * g);
+    return found;
+}
+
+int kdrt__occluded16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
+{
+    int found = -1;
+#if KDRT__LEAF4
+    found = traverse_packet(tree, 1, PACKET_GROUPS, rays, lanes, NULL);
+#endif
+    if (found >= 0) return found;
+    found = 0;
+    for (int g = 0; g < 4; g++)
+        if ((lanes >> (4 * g)) & 15) found |= kdrt__occluded4(tree, rays + 4 * g, (lanes >> (4 * g)) & 15) << (4 * g);
     return found;
 }

@@ -27,6 +27,10 @@ int kdrt__occluded(const kdrt_tree *tree, const kdrt_ray *ray);
  * are coherent and share their direction signs (otherwise they are traced one by one). */
 int kdrt__intersect4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
 int kdrt__occluded4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes);
+/* Sixteen rays (four groups of four, lanes 4 g .. 4 g + 3), walked together when they all share
+ * their direction signs, else as four packets of four. */
+int kdrt__intersect16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
+int kdrt__occluded16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes);
 
 /* The same with a caller-supplied record array built by kdrt__tris_build_as(tree->scene, test),
  * so the benchmark and the tests can compare the triangle tests on one tree. */

@@ -4,9 +4,10 @@
  *   1. colours at the (w+1) x (h+1) pixel corners of the region,
  *   2. per pixel, supersampling decided from its own 4 corners only.
  * Every sample's value depends only on its image position and the options, so the image does
- * not depend on threads, schedule, tile size or the region rendered. Pixels (and corners) are
- * traced in 2 x 2 blocks as packets of four rays (kdrt__trace_camera4), which give every sample
- * the colour it gets alone, bit for bit. */
+ * not depend on threads, schedule, tile size or the region rendered. Pixel centres and corners
+ * are traced in 4 x 4 blocks as packets of sixteen rays (kdrt__trace_camera16), supersampled
+ * pixels in 2 x 2 blocks with packets of four samples; packets give every sample the colour it
+ * gets alone, bit for bit. */
 #include "render/render.h"
 
 #include <omp.h>
@@ -50,30 +51,46 @@ typedef struct pass {
     const float *corners;    /* PASS_ADAPTIVE: (t.w+1) * (t.h+1) * 3 corner colours */
 } pass;
 
-/* The grid points (i, i+1) x (j, j+1) of a tile (those inside it), as one packet of four rays:
- * pixels or pixel corners. */
+/* The pixels (i, i+1) x (j, j+1) of a tile (those inside it), supersampled n x n with packets of
+ * four samples (kdrt__sample_pixels4). */
 static void block_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, uint32_t j, uint32_t tw,
                       uint32_t th, float *buf, kdrt__counters *counters)
 {
     uint32_t gx[4], gy[4];
-    float x[4], y[4], rgb[12];
+    float rgb[12];
     int lanes = 0;
     for (uint32_t k = 0; k < 4; k++) {
         uint32_t di = k & 1u, dj = k >> 1;
         gx[k] = gx0 + i + di;
         gy[k] = gy0 + j + dj;
-        x[k] = (float)gx[k];
-        y[k] = (float)gy[k];
         if (i + di < tw && j + dj < th) lanes |= 1 << k;
     }
-    if (p->kind == PASS_PIXELS) {
-        kdrt__sample_pixels4(p->ctx, gx, gy, lanes, rgb, counters);
-    } else {
-        counters->primary += kdrt__lane_count(lanes);
-        kdrt__trace_camera4(p->ctx, x, y, lanes, rgb, counters);
-    }
+    kdrt__sample_pixels4(p->ctx, gx, gy, lanes, rgb, counters);
     for (uint32_t k = 0; k < 4; k++)
         if ((lanes >> k) & 1) kdrt__v3_copy(buf + 3 * ((size_t)(j + (k >> 1)) * tw + i + (k & 1u)), rgb + 3 * k);
+}
+
+/* The grid points (i .. i+3) x (j .. j+3) of a tile (those inside it) as one packet of sixteen
+ * camera rays (centre samples or corners): four 2 x 2 blocks, lanes 4 b .. 4 b + 3 block b. */
+static void block16_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, uint32_t j, uint32_t tw,
+                        uint32_t th, float *buf, kdrt__counters *counters)
+{
+    const float off = p->kind == PASS_PIXELS ? 0.5f : 0.0f;   /* pixel centres or corners */
+    float x[16], y[16], rgb[48];
+    uint32_t di[16], dj[16];
+    int lanes = 0;
+    for (uint32_t k = 0; k < 16; k++) {
+        uint32_t b = k >> 2;
+        di[k] = 2 * (b & 1u) + (k & 1u);
+        dj[k] = 2 * (b >> 1) + ((k >> 1) & 1u);
+        x[k] = (float)(gx0 + i + di[k]) + off;
+        y[k] = (float)(gy0 + j + dj[k]) + off;
+        if (i + di[k] < tw && j + dj[k] < th) lanes |= 1 << k;
+    }
+    counters->primary += kdrt__lane_count(lanes);
+    kdrt__trace_camera16(p->ctx, x, y, lanes, rgb, counters);
+    for (uint32_t k = 0; k < 16; k++)
+        if ((lanes >> k) & 1) kdrt__v3_copy(buf + 3 * ((size_t)(j + dj[k]) * tw + i + di[k]), rgb + 3 * k);
 }
 
 static void tile_run(const pass *p, uint32_t tile, float *buf, kdrt__counters *counters)
@@ -93,8 +110,12 @@ static void tile_run(const pass *p, uint32_t tile, float *buf, kdrt__counters *c
                                       c + 3 * (ci + cw), c + 3 * (ci + cw + 1), buf + 3 * ((size_t)j * tw + i),
                                       counters);
             }
+    } else if (p->kind == PASS_CORNERS || p->ctx->opt.aa_mode == KDRT_AA_OFF || p->ctx->opt.aa_grid <= 1) {
+        /* one camera ray per grid point: 4 x 4 blocks, each traced as a packet of sixteen rays */
+        for (uint32_t j = 0; j < th; j += 4)
+            for (uint32_t i = 0; i < tw; i += 4) block16_run(p, t->x0 + lx, t->y0 + ly, i, j, tw, th, buf, counters);
     } else {
-        /* 2 x 2 blocks of grid points, each traced as a packet of four rays */
+        /* n x n samples per pixel: 2 x 2 blocks of pixels (kdrt__sample_pixels4) */
         for (uint32_t j = 0; j < th; j += 2)
             for (uint32_t i = 0; i < tw; i += 2) block_run(p, t->x0 + lx, t->y0 + ly, i, j, tw, th, buf, counters);
     }

@@ -19,12 +19,20 @@ typedef struct kdrt__accel {
      * intersect4 fills hits[i] of every lane. */
     int (*intersect4)(const void *ctx, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
     int (*occluded4)(const void *ctx, const kdrt_ray *rays, int lanes);
+    /* The same for sixteen rays (a 16-bit mask; kdrt__intersect16). */
+    int (*intersect16)(const void *ctx, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
+    int (*occluded16)(const void *ctx, const kdrt_ray *rays, int lanes);
 } kdrt__accel;
 
-/* Lanes set in a 4-bit packet mask (__builtin_popcount is a libgcc call without -mpopcnt). */
+/* Lanes set in a packet mask of up to 16 bits (__builtin_popcount is a libgcc call without
+ * -mpopcnt). */
 static inline uint32_t kdrt__lane_count(int m)
 {
-    return (uint32_t)((m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1));
+    uint32_t x = (uint32_t)m & 0xffffu;
+    x = x - ((x >> 1) & 0x5555u);
+    x = (x & 0x3333u) + ((x >> 2) & 0x3333u);
+    x = (x + (x >> 4)) & 0x0f0fu;
+    return (x + (x >> 8)) & 0x1fu;
 }
 
 /* The queries of a kD-tree (lib/api/render.c). */
@@ -98,6 +106,10 @@ void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb
  * of point and spot lights traced as packets of four. Best for nearby points. */
 void kdrt__trace_camera4(const kdrt__render_ctx *ctx, const float x[4], const float y[4], int lanes,
                          float *rgb, kdrt__counters *counters);
+/* The same for sixteen points (a 16-bit mask), walked through the tree as one packet: best for a
+ * 4 x 4 block given as four 2 x 2 blocks, lanes 4 g .. 4 g + 3 one 2 x 2 block. */
+void kdrt__trace_camera16(const kdrt__render_ctx *ctx, const float x[16], const float y[16], int lanes,
+                          float *rgb, kdrt__counters *counters);
 
 /* Colour of pixel (px, py) for the configured AA mode, except adaptive, which needs the corner
  * grid (kdrt__render_region handles it). */

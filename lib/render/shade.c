@@ -592,25 +592,29 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
     }
 }
 
-/* trace() for the rays of the lanes set in `lanes`, into rgb + 3 i: the closest hits as one
- * packet, then each lane's shading as in trace(), light by light in the same order, except that
- * the shadow rays of a point or spot light go out as one packet for all lanes, and the refracted
- * and the reflected rays as packets too (secondary4). Each lane computes the same values in the
- * same order as trace() does alone (area lights and emitters stay per lane, with the lane's own
- * sampling state), so the colours are bit-identical. A single ray takes trace() itself. */
-static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
-                   const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters)
+/* trace() for the rays of the lanes set in `lanes` (n = 4 or 16 lanes), into rgb + 3 i: the
+ * closest hits as one packet, then each lane's shading as in trace(), light by light in the same
+ * order, except that the shadow rays of a point or spot light go out as one packet for all lanes,
+ * and the refracted and the reflected rays as packets of four (secondary4, per group of four
+ * lanes). Each lane computes the same values in the same order as trace() does alone (area
+ * lights and emitters stay per lane, with the lane's own sampling state), so the colours are
+ * bit-identical. A single ray takes trace() itself. */
+static inline __attribute__((always_inline)) void trace_lanes(const kdrt__render_ctx *ctx, const int n,
+                                                              const kdrt_ray *rays, int lanes, uint32_t depth,
+                                                              const float *weight, kdrt__rng *const *rng,
+                                                              float *rgb, kdrt__counters *counters)
 {
     if (!(lanes & (lanes - 1))) {
         const int i = __builtin_ctz((unsigned)lanes);
         trace(ctx, &rays[i], depth, weight[i], rng[i], rgb + 3 * i, counters);
         return;
     }
-    kdrt_hit hits[4];
-    int hit = ctx->accel.intersect4(ctx->accel.ctx, rays, lanes, hits);
-    shading sh[4];
+    kdrt_hit hits[16];
+    int hit = n == 16 ? ctx->accel.intersect16(ctx->accel.ctx, rays, lanes, hits)
+                      : ctx->accel.intersect4(ctx->accel.ctx, rays, lanes, hits);
+    shading sh[16];
     int lit = 0, shaded = 0;
-    for (int i = 0; i < 4; i++) {
+    for (int i = 0; i < n; i++) {
         if (!((lanes >> i) & 1)) continue;
         float *c = rgb + 3 * i;
         if (!((hit >> i) & 1)) {
@@ -623,14 +627,14 @@ static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes,
     for (uint32_t k = 0; lit && k < ctx->light_count; k++) {
         const kdrt__light *pl = &ctx->lights[k];
         if (pl->light.type == KDRT_LIGHT_AREA) {
-            for (int i = 0; i < 4; i++)
+            for (int i = 0; i < n; i++)
                 if ((lit >> i) & 1) area_light(ctx, &sh[i].sf, sh[i].opacity, pl, rng[i], rgb + 3 * i, counters);
             continue;
         }
-        float dl[4][3], f[4];
-        kdrt_ray sr[4];
+        float dl[16][3], f[16];
+        kdrt_ray sr[16];
         int want = 0;
-        for (int i = 0; i < 4; i++)
+        for (int i = 0; i < n; i++)
             if ((lit >> i) & 1 && point_light(&sh[i].sf, pl, pl->light.position, pl->light.intensity, dl[i], &f[i])) {
                 want |= 1 << i;
                 shadow_ray(&sh[i].sf, pl->light.position, &sr[i]);
@@ -638,27 +642,52 @@ static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes,
         int blocked = 0;
         if (want && ctx->opt.shadows) {
             counters->shadow += kdrt__lane_count(want);
-            blocked = ctx->accel.occluded4(ctx->accel.ctx, sr, want);
+            blocked = n == 16 ? ctx->accel.occluded16(ctx->accel.ctx, sr, want)
+                              : ctx->accel.occluded4(ctx->accel.ctx, sr, want);
         }
-        for (int i = 0; i < 4; i++)
+        for (int i = 0; i < n; i++)
             if ((want & ~blocked) >> i & 1) point_add(&sh[i].sf, sh[i].opacity, pl, dl[i], f[i], rgb + 3 * i);
     }
-    for (int i = 0; i < 4; i++)
+    for (int i = 0; i < n; i++)
         if ((lit >> i) & 1) emitters_light(ctx, &sh[i].sf, sh[i].opacity, rng[i], rgb + 3 * i, counters);
-    secondary4(ctx, sh, shaded, depth, weight, rng, rgb, counters);
+    for (int g = 0; g < n; g += 4)
+        secondary4(ctx, sh + g, (shaded >> g) & 15, depth, weight + g, rng + g, rgb + 3 * g, counters);
+}
+
+static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
+                   const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters)
+{
+    trace_lanes(ctx, 4, rays, lanes, depth, weight, rng, rgb, counters);
+}
+
+/* Camera rays through the n image points of the lanes set, traced by trace_lanes. */
+static inline __attribute__((always_inline)) void trace_camera_lanes(const kdrt__render_ctx *ctx, const int n,
+                                                                     const float *x, const float *y, int lanes,
+                                                                     float *rgb, kdrt__counters *counters)
+{
+    kdrt_ray rays[16];
+    kdrt__rng rng[16];
+    kdrt__rng *rp[16];
+    float weight[16];
+    for (int i = 0; i < n; i++) {
+        rp[i] = &rng[i];
+        weight[i] = 1.0f;
+        if ((lanes >> i) & 1) {
+            kdrt__camera_ray(&ctx->camera, x[i], y[i], &rays[i]);
+            rng[i] = camera_rng(ctx, x[i], y[i]);
+        }
+    }
+    if (lanes) trace_lanes(ctx, n, rays, lanes, 0, weight, rp, rgb, counters);
 }
 
 void kdrt__trace_camera4(const kdrt__render_ctx *ctx, const float x[4], const float y[4], int lanes,
                          float *rgb, kdrt__counters *counters)
 {
-    kdrt_ray rays[4];
-    kdrt__rng rng[4];
-    kdrt__rng *rp[4] = {&rng[0], &rng[1], &rng[2], &rng[3]};
-    const float weight[4] = {1.0f, 1.0f, 1.0f, 1.0f};
-    for (int i = 0; i < 4; i++)
-        if ((lanes >> i) & 1) {
-            kdrt__camera_ray(&ctx->camera, x[i], y[i], &rays[i]);
-            rng[i] = camera_rng(ctx, x[i], y[i]);
-        }
-    if (lanes) trace4(ctx, rays, lanes, 0, weight, rp, rgb, counters);
+    trace_camera_lanes(ctx, 4, x, y, lanes, rgb, counters);
+}
+
+void kdrt__trace_camera16(const kdrt__render_ctx *ctx, const float x[16], const float y[16], int lanes,
+                          float *rgb, kdrt__counters *counters)
+{
+    trace_camera_lanes(ctx, 16, x, y, lanes, rgb, counters);
 }

@@ -400,75 +400,132 @@ static size_t check_against_brute_force(const kdrt_tree *tree, const kdrt_scene 
  * share their direction signs (the ones walked together). */
 static kdrt_scene *load_shared(const char *name);
 
-static size_t check_packets(const kdrt_tree *tree, const kdrt_scene *scene, size_t count, uint64_t seed,
-                            size_t *coherent)
+/* Packet i of the families above into rays[4]; returns its lane mask and sets *same when the
+ * valid lanes share their direction signs. */
+static int make_packet(const kdrt_tree *tree, const kdrt_scene *scene, long i, uint64_t seed, kdrt_ray rays[4],
+                       int *same)
 {
-    size_t bad = 0, same = 0;
-    long n = (long)count;
-#pragma omp parallel for schedule(dynamic, 16) reduction(+ : bad, same)
-    for (long i = 0; i < n; i++) {
-        kdrt_ray rays[4];
-        int family = (int)(i % 4), lanes = 15;
-        rng r = {(seed + (uint64_t)i) * 0x2545f4914f6cdd1dull + 7u};
-        rng_u32(&r);
-        if (family == 0 || family == 3) {
-            kdrt_ray base = make_ray(tree, scene, RAY_VERTEX, seed + (uint64_t)i);
-            size_t tri = rng_u32(&r) % scene->triangle_count;
-            const float *v[3];
-            tri_vertices(scene, tri, v);
-            for (int k = 0; k < 4; k++) {
-                float target[3];
-                for (int a = 0; a < 3; a++) {
-                    switch (k) {
-                    case 0: target[a] = v[0][a]; break;
-                    case 1: target[a] = 0.5f * (v[0][a] + v[1][a]); break;
-                    case 2: target[a] = v[1][a] + 0.25f * (v[2][a] - v[1][a]); break;
-                    default: target[a] = (v[0][a] + v[1][a] + v[2][a]) / 3.0f; break;
-                    }
+    int family = (int)(i % 4), lanes = 15;
+    rng r = {(seed + (uint64_t)i) * 0x2545f4914f6cdd1dull + 7u};
+    rng_u32(&r);
+    if (family == 0 || family == 3) {
+        kdrt_ray base = make_ray(tree, scene, RAY_VERTEX, seed + (uint64_t)i);
+        size_t tri = rng_u32(&r) % scene->triangle_count;
+        const float *v[3];
+        tri_vertices(scene, tri, v);
+        for (int k = 0; k < 4; k++) {
+            float target[3];
+            for (int a = 0; a < 3; a++) {
+                switch (k) {
+                case 0: target[a] = v[0][a]; break;
+                case 1: target[a] = 0.5f * (v[0][a] + v[1][a]); break;
+                case 2: target[a] = v[1][a] + 0.25f * (v[2][a] - v[1][a]); break;
+                default: target[a] = (v[0][a] + v[1][a] + v[2][a]) / 3.0f; break;
                 }
-                rays[k] = base;
-                for (int a = 0; a < 3; a++) rays[k].dir[a] = target[a] - base.org[a];
             }
-        } else {
-            for (int k = 0; k < 4; k++)
-                rays[k] = make_ray(tree, scene, (int)((i + k) % RAY_KIND_COUNT), seed + 4 * (uint64_t)i + (uint64_t)k);
+            rays[k] = base;
+            for (int a = 0; a < 3; a++) rays[k].dir[a] = target[a] - base.org[a];
         }
-        if (family == 2) lanes = 1 + (int)(rng_u32(&r) % 15);
-        if (family == 3) {   /* one invalid lane in a coherent packet */
-            kdrt_ray *x = &rays[rng_u32(&r) % 4];
-            switch (rng_u32(&r) % 3) {
-            case 0: x->dir[rng_u32(&r) % 3] = NAN; break;
-            case 1: x->dir[0] = x->dir[1] = x->dir[2] = 0.0f; break;
-            default: x->tnear = 2.0f; x->tfar = 1.0f; break;
+    } else {
+        for (int k = 0; k < 4; k++)
+            rays[k] = make_ray(tree, scene, (int)((i + k) % RAY_KIND_COUNT), seed + 4 * (uint64_t)i + (uint64_t)k);
+    }
+    if (family == 2) lanes = 1 + (int)(rng_u32(&r) % 15);
+    if (family == 3) {   /* one invalid lane in a coherent packet */
+        kdrt_ray *x = &rays[rng_u32(&r) % 4];
+        switch (rng_u32(&r) % 3) {
+        case 0: x->dir[rng_u32(&r) % 3] = NAN; break;
+        case 1: x->dir[0] = x->dir[1] = x->dir[2] = 0.0f; break;
+        default: x->tnear = 2.0f; x->tfar = 1.0f; break;
+        }
+    }
+    int signs = -1, mixed = 0;
+    for (int k = 0; k < 4; k++) {
+        if (!((lanes >> k) & 1)) continue;
+        int sk = (signbit(rays[k].dir[0]) ? 1 : 0) | (signbit(rays[k].dir[1]) ? 2 : 0) | (signbit(rays[k].dir[2]) ? 4 : 0);
+        if (signs >= 0 && sk != signs) mixed = 1;
+        signs = sk;
+    }
+    *same = !mixed;
+    return lanes;
+}
+
+/* Lanes of a packet of n rays against the rays alone: closest hit (memcmp of the hit) and any
+ * hit; returns the disagreements. */
+static size_t compare_lanes(const kdrt_tree *tree, const kdrt_ray *rays, int n, int lanes, const kdrt_hit *h,
+                            int m, int o, long i)
+{
+    size_t bad = 0;
+    for (int k = 0; k < n; k++) {
+        if (!((lanes >> k) & 1)) continue;
+        kdrt_hit h1;
+        int f = kdrt__intersect(tree, &rays[k], &h1);
+        if (memcmp(&h1, &h[k], sizeof h1) != 0 || f != ((m >> k) & 1)) {
+            fprintf(stderr, "packet of %d, %ld, lane %d (lanes %x): alone prim %u t %.9g, in the packet prim %u t %.9g\n",
+                    n, i, k, lanes, h1.prim, h1.t, h[k].prim, h[k].t);
+            bad++;
+        }
+        if (kdrt__occluded(tree, &rays[k]) != ((o >> k) & 1)) bad++;
+    }
+    if ((m | o) & ~lanes) bad++;   /* no answer outside the mask */
+    return bad;
+}
+
+/* Packets (kdrt__intersect4 / kdrt__occluded4, and the sixteen-ray kdrt__intersect16 /
+ * kdrt__occluded16 over four consecutive packets): every lane must get, bit for bit, the hit of
+ * its ray alone, whatever the other lanes do. Packets of four kinds: coherent ones (one origin,
+ * targets at a vertex, the midpoints and points of its triangle's edges: shared edges and
+ * vertices, where ties between triangles are decided), four rays of one kind from unrelated
+ * seeds (mostly mixed direction signs), random lane masks, and packets with invalid lanes (NaN,
+ * zero direction, tnear > tfar). Returns the disagreements; counts the packets of four whose
+ * valid lanes share their direction signs (the ones walked together). */
+static size_t check_packets(const kdrt_tree *tree, const kdrt_scene *scene, size_t count, uint64_t seed,
+                            size_t *coherent, size_t *coherent16)
+{
+    size_t bad = 0, same = 0, same16 = 0;
+    long n = (long)count / 4;
+#pragma omp parallel for schedule(dynamic, 4) reduction(+ : bad, same, same16)
+    for (long i = 0; i < n; i++) {
+        kdrt_ray rays[16];
+        int lanes16 = 0;
+        for (int g = 0; g < 4; g++) {
+            int s1;
+            /* the groups of a 16-ray packet: four packets of the families above, or (odd i) one
+             * origin aimed at the corners, edges and centres of four consecutive triangles (in
+             * scanned meshes mostly neighbours: the 16 rays then share their signs) */
+            long pi = 4 * i + g;
+            int lanes = make_packet(tree, scene, i % 2 ? 4 * i : pi, seed, rays + 4 * g, &s1);
+            if (i % 2) {
+                const float *v[3];
+                tri_vertices(scene, (size_t)(pi % (long)scene->triangle_count), v);
+                for (int k = 0; k < 4; k++)
+                    for (int a = 0; a < 3; a++)
+                        rays[4 * g + k].dir[a] = (k < 3 ? v[k][a] : (v[0][a] + v[1][a] + v[2][a]) / 3.0f) - rays[4 * g].org[a];
             }
+            same += (size_t)s1;
+            lanes16 |= lanes << (4 * g);
+            kdrt_hit h4[4];
+            memset(h4, 0xa5, sizeof h4);
+            int m = kdrt__intersect4(tree, rays + 4 * g, lanes, h4);
+            int o = kdrt__occluded4(tree, rays + 4 * g, lanes);
+            bad += compare_lanes(tree, rays + 4 * g, 4, lanes, h4, m, o, pi);
         }
         int signs = -1, mixed = 0;
-        for (int k = 0; k < 4; k++) {
-            if (!((lanes >> k) & 1)) continue;
+        for (int k = 0; k < 16; k++) {
+            if (!((lanes16 >> k) & 1) || !(rays[k].tnear <= rays[k].tfar)) continue;
             int sk = (signbit(rays[k].dir[0]) ? 1 : 0) | (signbit(rays[k].dir[1]) ? 2 : 0) | (signbit(rays[k].dir[2]) ? 4 : 0);
             if (signs >= 0 && sk != signs) mixed = 1;
             signs = sk;
         }
-        same += (size_t)!mixed;
-        kdrt_hit h4[4];
-        memset(h4, 0xa5, sizeof h4);
-        int m = kdrt__intersect4(tree, rays, lanes, h4);
-        int o = kdrt__occluded4(tree, rays, lanes);
-        for (int k = 0; k < 4; k++) {
-            if (!((lanes >> k) & 1)) continue;
-            kdrt_hit h1;
-            int f = kdrt__intersect(tree, &rays[k], &h1);
-            if (memcmp(&h1, &h4[k], sizeof h1) != 0 || f != ((m >> k) & 1)) {
-                if (bad < 5)
-                    fprintf(stderr, "packet %ld lane %d (family %d, lanes %x): alone prim %u t %.9g, in the packet prim %u t %.9g\n",
-                            i, k, family, lanes, h1.prim, h1.t, h4[k].prim, h4[k].t);
-                bad++;
-            }
-            if (kdrt__occluded(tree, &rays[k]) != ((o >> k) & 1)) bad++;
-        }
-        if ((m | o) & ~lanes) bad++;   /* no answer outside the mask */
+        same16 += (size_t)!mixed;
+        kdrt_hit h16[16];
+        memset(h16, 0xa5, sizeof h16);
+        int m = kdrt__intersect16(tree, rays, lanes16, h16);
+        int o = kdrt__occluded16(tree, rays, lanes16);
+        bad += compare_lanes(tree, rays, 16, lanes16, h16, m, o, i);
     }
     *coherent = same;
+    *coherent16 = same16;
     return bad;
 }
 
@@ -477,10 +534,11 @@ static void test_packets(void **state)
     (void)state;
     kdrt_scene *ico = make_icosphere(4);
     test_tree ti = test_tree_new(ico, 0);
-    size_t coherent = 0, bad = check_packets(ti.tree, ico, 20000, 5, &coherent);
-    print_message("icosphere: 20000 packets, %zu with shared signs, %zu disagreements\n", coherent, bad);
+    size_t coherent = 0, coherent16 = 0, bad = check_packets(ti.tree, ico, 20000, 5, &coherent, &coherent16);
+    print_message("icosphere: 20000 packets of 4, %zu with shared signs; 5000 of 16, %zu; %zu disagreements\n",
+                  coherent, coherent16, bad);
     assert_int_equal(bad, 0);
-    assert_true(coherent > 20000 / 4);
+    assert_true(coherent > 20000 / 4 && coherent16 > 5000 / 8);
     test_tree_free(&ti);
     kdrt_scene_release(ico);
     const char *names[] = {"stanford-bunny.obj", "dragon.obj", "sibenik/sibenik.obj", "cornell-box/CornellBox-Original.obj"};
@@ -488,10 +546,11 @@ static void test_packets(void **state)
         kdrt_scene *s = load_shared(names[i]);
         if (!s) continue;
         test_tree tt = test_tree_new(s, 0);
-        bad = check_packets(tt.tree, s, 20000, 77u * i, &coherent);
-        print_message("%s: 20000 packets, %zu with shared signs, %zu disagreements\n", names[i], coherent, bad);
+        bad = check_packets(tt.tree, s, 20000, 77u * i, &coherent, &coherent16);
+        print_message("%s: 20000 packets of 4, %zu with shared signs; 5000 of 16, %zu; %zu disagreements\n",
+                      names[i], coherent, coherent16, bad);
         assert_int_equal(bad, 0);
-        assert_true(coherent > 20000 / 4);
+        assert_true(coherent > 20000 / 4 && coherent16 > 5000 / 8);
         test_tree_free(&tt);
         kdrt_scene_release(s);
     }
