@@ -272,36 +272,42 @@ static bool cancelled(const int32_t *cancel)
 
 /* Pixels timed together: one clock read per group instead of per pixel. A clock_gettime costs
  * about 23 ns here (vDSO, tsc clock source), a showcase pixel about 150 ns, so timing every
- * pixel alone was a 10-15 % overhead on the frame; per group of 8 it is under 2 %. Each pixel
+ * pixel alone was a 10-15 % overhead on the frame; per group of 8 it was under 2 %. Each pixel
  * of a group gets the group's mean cost: the cost buffer is then exact per row and per group,
  * which is all the planner uses (it sums rows). The cancel flag is read once per group too, so a
- * cancelled level stops within 8 pixels. A group is traced as two packets of four rays. */
-#define GROUP 8u
+ * cancelled level stops within 16 pixels. A group is traced as one packet of sixteen rays. */
+#define GROUP 16u
 
-/* Shade the pixels (x[i], y[i]), i < n <= 4, as one packet (kdrt__sample_pixels4, or the centre
- * rays of the adaptive mode's preview) into the canvas; the same colours as one at a time. */
+/* Shade the pixels (x[i], y[i]), i < n <= GROUP, into the canvas as packets (one ray per pixel:
+ * one packet of up to sixteen camera rays; n x n samples: kdrt__sample_pixels4 per four pixels);
+ * the same colours as one at a time. */
 static void trace_packet(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const uint32_t *x,
                          const uint32_t *y, uint32_t n, kdrt__counters *counters)
 {
-    uint32_t px[4], py[4];
-    float cx[4], cy[4], rgb[12];
-    int lanes = (1 << n) - 1;
-    for (uint32_t i = 0; i < 4; i++) {
-        px[i] = x[i < n ? i : 0];
-        py[i] = y[i < n ? i : 0];
-        cx[i] = (float)px[i] + 0.5f;
-        cy[i] = (float)py[i] + 0.5f;
-    }
+    float rgb[3 * GROUP];
+    const kdrt_render_options *o = &ctx->opt;
     /* The adaptive mode's levels preview with one centre ray (its own pass comes last); the
      * other modes shade each pixel exactly as kdrt_render() does. */
-    if (ctx->opt.aa_mode == KDRT_AA_ADAPTIVE) {
+    if (o->aa_mode == KDRT_AA_ADAPTIVE || o->aa_mode == KDRT_AA_OFF || o->aa_grid <= 1) {
+        float cx[16], cy[16];
+        for (uint32_t i = 0; i < 16; i++) {
+            cx[i] = (float)x[i < n ? i : 0] + 0.5f;
+            cy[i] = (float)y[i < n ? i : 0] + 0.5f;
+        }
         counters->primary += n;
-        kdrt__trace_camera4(ctx, cx, cy, lanes, rgb, counters);
+        kdrt__trace_camera16(ctx, cx, cy, (int)((1u << n) - 1u), rgb, counters);
     } else {
-        kdrt__sample_pixels4(ctx, px, py, lanes, rgb, counters);
+        for (uint32_t k = 0; k < n; k += 4) {
+            uint32_t px[4], py[4], m = n - k < 4 ? n - k : 4;
+            for (uint32_t i = 0; i < 4; i++) {
+                px[i] = x[k + (i < m ? i : 0)];
+                py[i] = y[k + (i < m ? i : 0)];
+            }
+            kdrt__sample_pixels4(ctx, px, py, (int)((1u << m) - 1u), rgb + 3 * k, counters);
+        }
     }
     for (uint32_t i = 0; i < n; i++) {
-        size_t k = (size_t)py[i] * f->w + px[i];
+        size_t k = (size_t)y[i] * f->w + x[i];
         memcpy(f->canvas + 3 * k, rgb + 3 * i, 3 * sizeof(float));
         f->traced[k]++;
     }
@@ -360,7 +366,7 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
     it.last_col = (w - 1) % s != 0 && xa <= w - 1 && w - 1 < it.xb;
     double row_time[2] = {0.0, 0.0}, t = kdrt__now();
     uint32_t row_n[2] = {0, 0};
-    /* Pixels are taken in groups of GROUP (two packets of four), timed together. */
+    /* Pixels are taken in groups of GROUP, traced as one packet and timed together. */
     for (;;) {
         uint32_t gx[GROUP], gy[GROUP], gr[GROUP], g = 0;
         while (g < GROUP && item_next(&it, &gx[g], &gr[g])) {
@@ -369,7 +375,7 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
         }
         if (g == 0) break;
         if (cancelled(cancel)) return false;
-        for (uint32_t k = 0; k < g; k += 4) trace_packet(ctx, f, gx + k, gy + k, g - k < 4 ? g - k : 4, counters);
+        trace_packet(ctx, f, gx, gy, g, counters);
         double t1 = kdrt__now();
         float per = (float)((t1 - t) / g);
         for (uint32_t k = 0; k < g; k++) {
