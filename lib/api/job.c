@@ -216,6 +216,19 @@ static void serial_step(kdrt_job *job)
     }
 }
 
+/* How long a thread that reached a barrier first polls for the others before it sleeps on
+ * barrier_cv, in polls of about 40 ns (a pause each): about 50 us. Phases end close together
+ * (the cost buffer balances them), and on a virtual machine a thread woken from a condition
+ * variable can take a millisecond to run again, which the level it wakes for then waits. */
+#define BARRIER_POLLS 1200
+
+static inline void cpu_relax(void)
+{
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#endif
+}
+
 /* Returns true when the frame must stop (the same answer for every thread). */
 static bool barrier(kdrt_job *job)
 {
@@ -225,9 +238,16 @@ static bool barrier(kdrt_job *job)
         job->barrier_count = 0;
         job->barrier_stop = __atomic_load_n(&job->cancel, __ATOMIC_ACQUIRE) != 0;
         if (!job->barrier_stop) serial_step(job);
-        job->barrier_generation++;
+        /* release: a thread that sees the new generation polling also sees the step's writes */
+        __atomic_store_n(&job->barrier_generation, gen + 1, __ATOMIC_RELEASE);
         pthread_cond_broadcast(&job->barrier_cv);
     } else {
+        pthread_mutex_unlock(&job->mu);
+        for (int i = 0; i < BARRIER_POLLS; i++) {
+            if (__atomic_load_n(&job->barrier_generation, __ATOMIC_ACQUIRE) != gen) break;
+            cpu_relax();
+        }
+        pthread_mutex_lock(&job->mu);
         while (gen == job->barrier_generation) pthread_cond_wait(&job->barrier_cv, &job->mu);
     }
     bool stop = job->barrier_stop;
