@@ -675,7 +675,10 @@ KDRT_API kdrt_status kdrt_camera_ray(const kdrt_camera *camera, float x, float y
  * Output: linear RGB floats, unclamped, row-major from the top-left pixel, 3 floats per pixel.
  * The result is a pure function of (tree, camera, options without threads/schedule/chunk/tile
  * size): identical bits for any thread count, schedule and tiling, and kdrt_render_tile() gives
- * exactly the corresponding region of kdrt_render(). */
+ * exactly the corresponding region of kdrt_render(). Rays are traced in packets (pixel centres
+ * and corners in 4 x 4 blocks, their shadow rays to a point or spot light, their reflected and
+ * refracted rays in groups of four) whose rays each get exactly the hit they get alone, so
+ * packets change the speed, never a pixel. */
 
 /** Anti-aliasing modes. */
 typedef enum kdrt_aa_mode {
@@ -775,7 +778,8 @@ KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32
 /* A job renders frames asynchronously on its own pool of pthreads, progressively (after the
  * original design, thesis sec. 2.3-2.4): it first traces a coarse grid, every grid_spacing-th
  * pixel in x and y (plus the last column and row, so every pixel lies inside a cell of traced
- * pixels), timing the traced pixels (in groups of 8) into a cost buffer, interpolates all
+ * pixels), timing the traced pixels (in groups of 16, each traced as one packet of rays) into a
+ * cost buffer, interpolates all
  * other pixels from the traced ones and reports that image; then it halves the spacing,
  * tracing only the pixels new to the finer grid (never one already traced), and reports the
  * interpolated image again, down to spacing 1, where every pixel has been traced exactly once.
@@ -793,7 +797,7 @@ KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32
  * position (weight 0.41 there), so images are blurrier and jump at traced pixels; bilinear has a
  * lower error at every level (tests/bench/bench_progressive.c measures both).
  *
- * Load balancing: each level's pixels, as row segments in 16 x 16 tile order, are split into
+ * Load balancing: each level's pixels, as strips of two rows in 16 x 16 tile order, are split into
  * threads * pieces_per_thread pieces of equal predicted time, the prediction being the cost
  * buffer of the previous level interpolated to the new pixels (the first level assumes a
  * uniform cost); worker threads take pieces in order. The per-level ratio of the busiest
@@ -809,7 +813,12 @@ KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32
  * KDRT_ERR_INVALID_STATE there). Returning nonzero cancels the frame.
  *
  * Threads and state: the functions below may be called from any thread, but not concurrently on
- * the same job. The job retains the tree and copies camera and options. Scene lights and
+ * the same job. The job retains the tree and copies camera and options. Idle workers sleep;
+ * at the end of a level a worker that is done first polls for the others for about 50 us before
+ * it sleeps. A process that also calls kdrt_render() shares the cores with libgomp's idle
+ * threads, which spin for some milliseconds after each render (OMP_WAIT_POLICY, GOMP_SPINCOUNT):
+ * a job frame started at once then runs up to 1.6x slower on two cores; OMP_WAIT_POLICY=passive
+ * avoids that. Scene lights and
  * materials are read when a frame starts and while it runs: change them only while the job is
  * idle (after kdrt_job_cancel() and kdrt_job_wait()), then kdrt_job_restart(). */
 
