@@ -46,7 +46,7 @@
  * triangles at once with AVX (-march=native): +1-3%, not worth a second code path with
  * run-time dispatch; the sign bits in a register instead of a per-axis array (+1%, noise).
  *
- * Packets (traverse4 below): four rays walked together, each getting bit for bit its one-ray
+ * Packets (traverse_packet below): four or sixteen rays walked together, each getting bit for bit its one-ray
  * hit. The renderer and the batch queries use them. On 512^2 primary rays in 2 x 2 pixel blocks,
  * one thread, same run (a driver over kdrt__intersect4, best of 3; the machine is noisy):
  * bunny x1.6-1.8, dragon x1.5-1.7, dragon-1600k x1.2-1.4 over one ray at a time; random rays
@@ -106,8 +106,8 @@ static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt
      * the origin is inside: no constraint. */
     const __m128 keep = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
     const __m128 absm = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
-    const __m128 O = _mm_and_ps(_mm_loadu_ps(o), keep);       /* org[0..2], dir[0] */
-    const __m128 D = _mm_and_ps(_mm_loadu_ps(d), keep);       /* dir[0..2], tnear */
+    const __m128 O = _mm_and_ps(_mm_loadu_ps(o), keep);       /* org[0..2], tnear */
+    const __m128 D = _mm_and_ps(_mm_loadu_ps(d), keep);       /* dir[0..2], tfar */
     const __m128 LO = _mm_and_ps(_mm_loadu_ps(tree->bounds_min), keep);
     const __m128 HI = _mm_and_ps(_mm_loadu_ps(tree->bounds_max), keep);
     const __m128 par = _mm_cmpeq_ps(D, _mm_setzero_ps());
@@ -519,20 +519,23 @@ done:
 }
 
 #if KDRT__LEAF4
-/* Four rays walked together (Wald's packet traversal, thesis sec. 7.2.3 / "Interactive rendering
- * with coherent ray tracing", 2001), each ray visiting exactly the nodes and leaves, in exactly
- * the order, that its own walk above visits, with the same float operations per ray (one ray
- * per SSE lane), so every ray gets the hit traverse() gives it, bit for bit, ties included.
- * The rays must share the direction signs (then near and far children are the same for all);
- * otherwise, or if the stack overflows, each ray is walked alone.
+/* Rays walked together in packets of four or sixteen (Wald's packet traversal, thesis sec.
+ * 7.2.3 / "Interactive rendering with coherent ray tracing", 2001), each ray visiting exactly the
+ * nodes and leaves, in exactly the order, that its own walk above visits, with the same float
+ * operations per ray (one ray per SSE lane, four lanes per group), so every ray gets the hit
+ * traverse() gives it, bit for bit, ties included. The rays must share the direction signs (then
+ * near and far children are the same for all); otherwise, or if the stack overflows, sixteen
+ * rays go as four packets of four and four rays one by one.
  *
  * Per node, lane by lane: F = the ray enters beyond the plane (traverse() goes far), N = it
  * leaves before it (near), B = both. The packet goes near with N | B and keeps far for F | B: a
  * stack entry with F lanes resumed unconditionally (traverse() went there without a stack
  * entry) and B lanes resumed, as in traverse(), only if they enter the cell no later than their
- * best t. Lanes headed for an empty leaf drop out at once (visiting it does nothing), and B lanes
- * update tmin or tmax as traverse() does when it skips that leaf. Leaves run leaf4 once per
- * active lane, against that lane's best t. */
+ * best t. At a node with B lanes, lanes headed for an empty leaf drop out at once (visiting it
+ * does nothing) and B lanes update tmin or tmax as traverse() does when it skips that leaf;
+ * without B lanes the packet visits an empty leaf as traverse() does. Leaves test each triangle
+ * against a group's rays at once (leaf_rays4) when they share the dominant axis, else run leaf4
+ * once per active lane, each lane against its own best t. */
 /* The one-ray setup (ray_setup_init) of four rays at once, one ray per lane: the same
  * operations in the same order (its axes' lanes become registers here, its horizontal max / min
  * a fixed sequence of the same max / min), so every lane gets the values of the one-ray setup.
@@ -547,7 +550,13 @@ static inline __attribute__((always_inline)) void group_setup_init(const kdrt_tr
                                                                    int lanes, group_setup *g)
 {
     g->valid = 0;
-    if (!lanes) return;
+    if (!lanes) {   /* an empty group: defined values for the lanes the walk computes and masks */
+        const __m128 z = _mm_setzero_ps();
+        for (int a = 0; a < 3; a++) g->O[a] = g->INV[a] = g->SL[a] = z;
+        g->TMIN = g->TMAX = g->TFAR = z;
+        g->neg[0] = g->neg[1] = g->neg[2] = 0;
+        return;
+    }
     const kdrt_ray *rp[4];
     for (int i = 0; i < 4; i++) rp[i] = (lanes >> i) & 1 ? &rays[i] : &rays[__builtin_ctz((unsigned)lanes)];
     __m128 *O = g->O, *D = g->INV, TNEAR;   /* INV holds the directions until they are inverted */
@@ -742,8 +751,8 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
             axis = n.bits & 3u;
         }
 
-        const uint32_t count = n.word.prim_count;
-        const uint32_t *leaf = refs + (n.bits >> 2);
+        const uint32_t count = m ? n.word.prim_count : 0;   /* m == 0: n is not a leaf */
+        const uint32_t *leaf = m ? refs + (n.bits >> 2) : refs;
         for (int g = 0; g < G && m; g++) {
             const int mg = (m >> (4 * g)) & 15, o = 4 * g;
             if (!mg) continue;
@@ -908,4 +917,16 @@ int kdrt__occluded16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
     for (int g = 0; g < 4; g++)
         if ((lanes >> (4 * g)) & 15) found |= kdrt__occluded4(tree, rays + 4 * g, (lanes >> (4 * g)) & 15) << (4 * g);
     return found;
+}
+
+int kdrt__packet_walk(const kdrt_tree *tree, int any, int n, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+{
+#if KDRT__LEAF4
+    if (n == 16) return any ? traverse_packet(tree, 1, PACKET_GROUPS, rays, lanes, NULL)
+                            : traverse_packet(tree, 0, PACKET_GROUPS, rays, lanes, hits);
+    return any ? traverse_packet(tree, 1, 1, rays, lanes, NULL) : traverse_packet(tree, 0, 1, rays, lanes, hits);
+#else
+    (void)tree, (void)any, (void)n, (void)rays, (void)lanes, (void)hits;
+    return -1;
+#endif
 }

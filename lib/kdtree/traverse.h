@@ -31,6 +31,10 @@ int kdrt__occluded4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes);
  * their direction signs, else as four packets of four. */
 int kdrt__intersect16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
 int kdrt__occluded16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes);
+/* Test hook: the packet walk alone for n = 4 or 16 rays (hits untouched for lanes it misses):
+ * the lanes hit, or -1 where kdrt__intersect4/16 would fall back (mixed direction signs, stack
+ * overflow, no SSE2). */
+int kdrt__packet_walk(const kdrt_tree *tree, int any, int n, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
 
 /* The same with a caller-supplied record array built by kdrt__tris_build_as(tree->scene, test),
  * so the benchmark and the tests can compare the triangle tests on one tree. */

@@ -5,9 +5,9 @@
  *   2. per pixel, supersampling decided from its own 4 corners only.
  * Every sample's value depends only on its image position and the options, so the image does
  * not depend on threads, schedule, tile size or the region rendered. Pixel centres and corners
- * are traced in 4 x 4 blocks as packets of sixteen rays (kdrt__trace_camera16), supersampled
- * pixels in 2 x 2 blocks with packets of four samples; packets give every sample the colour it
- * gets alone, bit for bit. */
+ * are traced in 4 x 4 blocks as packets of sixteen rays (kdrt__trace_camera16), the n x n samples
+ * of a supersampled pixel in packets of four; packets give every sample the colour it gets
+ * alone, bit for bit. */
 #include "render/render.h"
 
 #include <omp.h>
@@ -51,8 +51,8 @@ typedef struct pass {
     const float *corners;    /* PASS_ADAPTIVE: (t.w+1) * (t.h+1) * 3 corner colours */
 } pass;
 
-/* The pixels (i, i+1) x (j, j+1) of a tile (those inside it), supersampled n x n with packets of
- * four samples (kdrt__sample_pixels4). */
+/* The pixels (i, i+1) x (j, j+1) of a tile (those inside it), supersampled n x n, each pixel's
+ * samples in packets of four (kdrt__sample_pixels4). */
 static void block_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, uint32_t j, uint32_t tw,
                       uint32_t th, float *buf, kdrt__counters *counters)
 {

@@ -275,7 +275,8 @@ static bool cancelled(const int32_t *cancel)
  * pixel alone was a 10-15 % overhead on the frame; per group of 8 it was under 2 %. Each pixel
  * of a group gets the group's mean cost: the cost buffer is then exact per row and per group,
  * which is all the planner uses (it sums rows). The cancel flag is read once per group too, so a
- * cancelled level stops within 16 pixels. A group is traced as one packet of sixteen rays. */
+ * cancelled level stops within 16 pixels. With one ray per pixel a group is traced as one
+ * packet of sixteen rays; with n x n samples each pixel's samples go in packets of four. */
 #define GROUP 16u
 
 /* Shade the pixels (x[i], y[i]), i < n <= GROUP, into the canvas as packets (one ray per pixel:

@@ -102,8 +102,9 @@ void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb
                         kdrt__counters *counters);
 
 /* kdrt__trace_camera for the image points (x[i], y[i]) of the lanes i set in `lanes` (a 4-bit
- * mask), into rgb + 3 i: the same colours bit for bit, with the primary rays and the shadow rays
- * of point and spot lights traced as packets of four. Best for nearby points. */
+ * mask), into rgb + 3 i: the same colours bit for bit, with the primary rays, the shadow rays of
+ * point and spot lights and the reflected and refracted rays traced as packets of four. Best for
+ * nearby points. */
 void kdrt__trace_camera4(const kdrt__render_ctx *ctx, const float x[4], const float y[4], int lanes,
                          float *rgb, kdrt__counters *counters);
 /* The same for sixteen points (a 16-bit mask), walked through the tree as one packet: best for a

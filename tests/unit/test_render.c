@@ -887,7 +887,7 @@ static void test_area_and_emissive_lights(void **state)
 /* Reference images (shared scenes)                                                          */
 
 /* ---------------------------------------------------------------------------------------- */
-/* Packets: kdrt_render() traces rays four at a time (kdrt__trace_camera4); every colour and  */
+/* Packets: kdrt_render() traces rays in packets (kdrt__trace_camera16 / 4); every colour and */
 /* every ray count must be what kdrt__trace_camera gives one sample at a time.               */
 
 static void packets_match_single(const kdrt_tree *t, const kdrt_camera *cam, const char *what)
@@ -942,10 +942,38 @@ static void packets_match_single(const kdrt_tree *t, const kdrt_camera *cam, con
         }
         if (memcmp(&c4, &cs, sizeof cs)) bad++;
     }
-    print_message("%s: %ux%u frame and 4000 packets, %llu shadow / %llu reflection / %llu refraction rays, "
-                  "%zu differences\n", what, w, h, (unsigned long long)st.shadow_rays,
-                  (unsigned long long)st.reflection_rays, (unsigned long long)st.refraction_rays, bad);
+    /* n x n samples per pixel (packets of four samples) against kdrt__sample_pixel, on a corner
+     * of the frame */
+    for (int mode = 0; mode < 2; mode++) {
+        kdrt_render_options oa = o;
+        oa.aa_mode = mode ? KDRT_AA_UNIFORM : KDRT_AA_JITTER;
+        oa.aa_grid = mode ? 2 : 3;
+        kdrt__render_ctx ca = ctx;
+        ca.opt = oa;
+        uint32_t tw = w < 24 ? w : 24, th = h < 16 ? h : 16;
+        float *tile = malloc((size_t)tw * th * 3 * sizeof(float));
+        assert_non_null(tile);
+        kdrt_render_stats sa;
+        assert_int_equal(kdrt_render_tile(t, cam, &oa, 0, 0, tw, th, tile, &sa), KDRT_OK);
+        kdrt__counters cp;
+        memset(&cp, 0, sizeof cp);
+        for (uint32_t y = 0; y < th; y++)
+            for (uint32_t x = 0; x < tw; x++) {
+                float rgb[3];
+                kdrt__sample_pixel(&ca, x, y, rgb, &cp);
+                if (memcmp(rgb, tile + 3 * ((size_t)y * tw + x), sizeof rgb)) bad++;
+            }
+        if (cp.primary != sa.primary_rays || cp.supersample != sa.supersample_rays || cp.shadow != sa.shadow_rays ||
+            cp.reflection != sa.reflection_rays || cp.refraction != sa.refraction_rays)
+            bad++;
+        free(tile);
+    }
+    print_message("%s: %ux%u frame, 4000 packets, jitter and uniform AA; %llu shadow / %llu reflection / "
+                  "%llu refraction rays in the frame; %zu differences\n", what, w, h,
+                  (unsigned long long)st.shadow_rays, (unsigned long long)st.reflection_rays,
+                  (unsigned long long)st.refraction_rays, bad);
     assert_int_equal(bad, 0);
+    assert_true(st.shadow_rays > 0);
     kdrt__render_ctx_free(&ctx);
     free(img);
 }
@@ -1003,7 +1031,7 @@ static void test_packets_match_single_rays(void **state)
     packets_match_single(t, c, "glass slab, spot + area + point + emissive lights");
     kdrt_tree_release(t);
     kdrt_camera_release(c);
-    const char *shared[] = {"showcase/showcase.obj.gz", "cornell-box/CornellBox-Water.obj"};
+    const char *shared[] = {"cornell-box/CornellBox-Original.obj", "cornell-box/CornellBox-Water.obj"};
     for (int i = 0; i < 2; i++) {
         char buf[4096];
         const char *path = kdrt_test_scene_path(shared[i], buf, sizeof buf);

@@ -400,6 +400,27 @@ static size_t check_against_brute_force(const kdrt_tree *tree, const kdrt_scene 
  * share their direction signs (the ones walked together). */
 static kdrt_scene *load_shared(const char *name);
 
+static uint64_t kdrt_test_mix(uint64_t a, uint64_t b)
+{
+    uint64_t z = a * 0x9e3779b97f4a7c15ull + b;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+
+/* Whether the lanes of the mask share their direction signs (-0 counts as negative). */
+static int shared_signs(const kdrt_ray *rays, int n, int lanes)
+{
+    int signs = -1;
+    for (int k = 0; k < n; k++) {
+        if (!((lanes >> k) & 1)) continue;
+        int sk = (signbit(rays[k].dir[0]) ? 1 : 0) | (signbit(rays[k].dir[1]) ? 2 : 0) | (signbit(rays[k].dir[2]) ? 4 : 0);
+        if (signs >= 0 && sk != signs) return 0;
+        signs = sk;
+    }
+    return 1;
+}
+
 /* Packet i of the families above into rays[4]; returns its lane mask and sets *same when the
  * valid lanes share their direction signs. */
 static int make_packet(const kdrt_tree *tree, const kdrt_scene *scene, long i, uint64_t seed, kdrt_ray rays[4],
@@ -439,14 +460,7 @@ static int make_packet(const kdrt_tree *tree, const kdrt_scene *scene, long i, u
         default: x->tnear = 2.0f; x->tfar = 1.0f; break;
         }
     }
-    int signs = -1, mixed = 0;
-    for (int k = 0; k < 4; k++) {
-        if (!((lanes >> k) & 1)) continue;
-        int sk = (signbit(rays[k].dir[0]) ? 1 : 0) | (signbit(rays[k].dir[1]) ? 2 : 0) | (signbit(rays[k].dir[2]) ? 4 : 0);
-        if (signs >= 0 && sk != signs) mixed = 1;
-        signs = sk;
-    }
-    *same = !mixed;
+    *same = shared_signs(rays, 4, lanes);
     return lanes;
 }
 
@@ -482,9 +496,9 @@ static size_t compare_lanes(const kdrt_tree *tree, const kdrt_ray *rays, int n, 
 static size_t check_packets(const kdrt_tree *tree, const kdrt_scene *scene, size_t count, uint64_t seed,
                             size_t *coherent, size_t *coherent16)
 {
-    size_t bad = 0, same = 0, same16 = 0;
+    size_t bad = 0, same = 0, same16 = 0, walked = 0, walked16 = 0;
     long n = (long)count / 4;
-#pragma omp parallel for schedule(dynamic, 4) reduction(+ : bad, same, same16)
+#pragma omp parallel for schedule(dynamic, 4) reduction(+ : bad, same, same16, walked, walked16)
     for (long i = 0; i < n; i++) {
         kdrt_ray rays[16];
         int lanes16 = 0;
@@ -501,6 +515,11 @@ static size_t check_packets(const kdrt_tree *tree, const kdrt_scene *scene, size
                 for (int k = 0; k < 4; k++)
                     for (int a = 0; a < 3; a++)
                         rays[4 * g + k].dir[a] = (k < 3 ? v[k][a] : (v[0][a] + v[1][a] + v[2][a]) / 3.0f) - rays[4 * g].org[a];
+                /* 16-wide packets with empty groups, partial groups and invalid lanes too */
+                uint64_t z = kdrt_test_mix(seed, (uint64_t)pi);
+                if (z % 5 == 0) lanes = 0;
+                else if (z % 5 == 1) lanes = 1 + (int)((z >> 8) % 15);
+                else if (z % 5 == 2) rays[4 * g + (int)((z >> 8) % 4)].tnear = INFINITY;
             }
             same += (size_t)s1;
             lanes16 |= lanes << (4 * g);
@@ -509,15 +528,24 @@ static size_t check_packets(const kdrt_tree *tree, const kdrt_scene *scene, size
             int m = kdrt__intersect4(tree, rays + 4 * g, lanes, h4);
             int o = kdrt__occluded4(tree, rays + 4 * g, lanes);
             bad += compare_lanes(tree, rays + 4 * g, 4, lanes, h4, m, o, pi);
+            /* rays that share their signs must be walked as a packet (the fallback is exact too,
+             * so only this shows that the packet walk ran) */
+            if (shared_signs(rays + 4 * g, 4, lanes) && !(i % 2 == 0 && pi % 4 == 3)) {
+                kdrt_hit hw[4];
+                if (kdrt__packet_walk(tree, 0, 4, rays + 4 * g, lanes, hw) < 0 ||
+                    kdrt__packet_walk(tree, 1, 4, rays + 4 * g, lanes, NULL) < 0)
+                    bad++;
+                walked++;
+            }
         }
-        int signs = -1, mixed = 0;
-        for (int k = 0; k < 16; k++) {
-            if (!((lanes16 >> k) & 1) || !(rays[k].tnear <= rays[k].tfar)) continue;
-            int sk = (signbit(rays[k].dir[0]) ? 1 : 0) | (signbit(rays[k].dir[1]) ? 2 : 0) | (signbit(rays[k].dir[2]) ? 4 : 0);
-            if (signs >= 0 && sk != signs) mixed = 1;
-            signs = sk;
-        }
+        const int mixed = !shared_signs(rays, 16, lanes16);
         same16 += (size_t)!mixed;
+        if (!mixed && lanes16) {
+            kdrt_hit hw[16];
+            if (kdrt__packet_walk(tree, 0, 16, rays, lanes16, hw) < 0 || kdrt__packet_walk(tree, 1, 16, rays, lanes16, NULL) < 0)
+                bad++;
+            walked16++;
+        }
         kdrt_hit h16[16];
         memset(h16, 0xa5, sizeof h16);
         int m = kdrt__intersect16(tree, rays, lanes16, h16);
@@ -526,6 +554,7 @@ static size_t check_packets(const kdrt_tree *tree, const kdrt_scene *scene, size
     }
     *coherent = same;
     *coherent16 = same16;
+    print_message("  walked as packets (checked): %zu of 4, %zu of 16\n", walked, walked16);
     return bad;
 }
 
