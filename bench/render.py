@@ -31,8 +31,10 @@ import common  # noqa: E402
 
 SCHEDULES = ["static", "dynamic", "guided"]
 # After kdrt_render() libgomp's idle threads spin for about 15 ms before they sleep; a job frame
-# started at once shares the cores with them (up to 1.6x slower on 2 cores). A viewer runs only
-# jobs, so each one-shot render is followed by this pause before the next job frame.
+# or a one-thread render started at once shares the cores with them (up to 1.6x slower on this
+# 2-vCPU machine, whose vCPUs may be hyperthreads of one host core). A viewer runs only jobs, and
+# a program renders with one thread count, so each render is followed by this pause before the
+# next configuration is timed.
 OMP_IDLE_S = 0.05
 
 
@@ -52,12 +54,14 @@ def thread_scaling(kdrt, tree, camera, a):
         for p in range(1, a.threads_max + 1):
             for _ in range(a.warmup):
                 kdrt.render(tree, camera, threads=p, schedule=s)
+                time.sleep(OMP_IDLE_S)
     for r in range(a.runs):
         for s in SCHEDULES:
             for p in range(1, a.threads_max + 1):
                 _, st = kdrt.render(tree, camera, return_stats=True, threads=p, schedule=s)
                 times[(s, p)].append(st.seconds)
                 rays = rays_of(st)
+                time.sleep(OMP_IDLE_S)   # the next configuration starts without spinning threads
     out = []
     for s in SCHEDULES:
         t1 = common.summary(times[(s, 1)])["median"]
