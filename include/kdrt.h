@@ -713,7 +713,8 @@ typedef struct kdrt_render_options {
     uint32_t aa_grid;            /**< jitter/uniform: n of n x n samples, 1..64, default 4 */
     int32_t threads;             /**< 0 = all cores (default) */
     int32_t schedule;            /**< kdrt_schedule, default KDRT_SCHEDULE_DYNAMIC */
-    uint32_t chunk;              /**< tiles per OpenMP chunk, 0 = the schedule's default */
+    uint32_t chunk;              /**< tiles per OpenMP chunk; 0 = 1 tile (static then deals
+                                      tiles out in turn, not in contiguous blocks) */
     uint32_t tile_size;          /**< tile edge in pixels, 1..1024, default 16 */
     uint32_t reserved;           /**< must be 0 */
     uint64_t seed;               /**< seeds jitter and area-light sampling, default 0 */

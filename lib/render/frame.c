@@ -157,7 +157,10 @@ kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32
     omp_sched_t old_kind;
     int old_chunk;
     omp_get_schedule(&old_kind, &old_chunk);
-    omp_set_schedule(omp_kind(o->schedule), o->chunk > 0 ? (int)o->chunk : 0);
+    /* chunk 0: one tile. For dynamic and guided that is OpenMP's own default; for static it
+     * deals the tiles out in turn instead of in contiguous blocks, which left one thread with
+     * the object's half of the frame (E(2) 0.5-0.7 on bunny, showcase, dragon-1600k). */
+    omp_set_schedule(omp_kind(o->schedule), o->chunk > 0 ? (int)o->chunk : 1);
 
     kdrt_status s;
     if (o->aa_mode == KDRT_AA_ADAPTIVE) {
