@@ -856,67 +856,63 @@ int kdrt__occluded_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_
                                   : traverse(tree, tris, KDRT__TRI_WATERTIGHT, 1, ray, NULL);
 }
 
-int kdrt__intersect4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+/* One group of four: the packet walk, or each ray alone when the walk declines (mixed direction
+ * signs, stack overflow, no SSE2). Hits of the lanes missed are not written. */
+static inline __attribute__((always_inline)) int group_hits(const kdrt_tree *tree, const int any,
+                                                            const kdrt_ray *rays, int lanes, kdrt_hit *hits)
 {
     int found = -1;
 #if KDRT__LEAF4
-    found = traverse_packet(tree, 0, 1, rays, lanes, hits);
+    found = traverse_packet(tree, any, 1, rays, lanes, hits);
 #endif
-    if (found < 0) {   /* mixed direction signs or a stack overflow: one ray at a time */
-        found = 0;
-        for (int i = 0; i < 4; i++)
-            if ((lanes >> i) & 1 && traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 0, &rays[i], &hits[i]))
-                found |= 1 << i;
-    }
+    if (found >= 0) return found;
+    found = 0;
     for (int i = 0; i < 4; i++)
-        if ((lanes >> i) & 1 && !((found >> i) & 1)) set_miss(&hits[i]);
+        if ((lanes >> i) & 1 && traverse(tree, tree->tris, KDRT__TRI_DEFAULT, any, &rays[i], any ? NULL : &hits[i]))
+            found |= 1 << i;
     return found;
+}
+
+/* G groups of four: walked together, or group by group when the G-group walk declines. Closest
+ * hit: every lane of the mask gets its hit or a miss record. */
+static inline __attribute__((always_inline)) int packet_query(const kdrt_tree *tree, const int any, const int G,
+                                                              const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+{
+    int found = -1;
+#if KDRT__LEAF4
+    if (G > 1) found = traverse_packet(tree, any, G, rays, lanes, hits);
+#endif
+    if (found < 0) {
+        found = 0;
+        for (int g = 0; g < G; g++) {
+            const int sub = (lanes >> (4 * g)) & 15;
+            if (sub) found |= group_hits(tree, any, rays + 4 * g, sub, any ? NULL : hits + 4 * g) << (4 * g);
+        }
+    }
+    if (!any)
+        for (int i = 0; i < 4 * G; i++)
+            if ((lanes >> i) & 1 && !((found >> i) & 1)) set_miss(&hits[i]);
+    return found;
+}
+
+int kdrt__intersect4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
+{
+    return packet_query(tree, 0, 1, rays, lanes, hits);
 }
 
 int kdrt__occluded4(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
 {
-    int found = -1;
-#if KDRT__LEAF4
-    found = traverse_packet(tree, 1, 1, rays, lanes, NULL);
-#endif
-    if (found < 0) {
-        found = 0;
-        for (int i = 0; i < 4; i++)
-            if ((lanes >> i) & 1 && traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 1, &rays[i], NULL))
-                found |= 1 << i;
-    }
-    return found;
+    return packet_query(tree, 1, 1, rays, lanes, NULL);
 }
 
 int kdrt__intersect16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
 {
-    int found = -1;
-#if KDRT__LEAF4
-    found = traverse_packet(tree, 0, PACKET_GROUPS, rays, lanes, hits);
-#endif
-    if (found >= 0) {
-        for (int i = 0; i < 16; i++)
-            if ((lanes >> i) & 1 && !((found >> i) & 1)) set_miss(&hits[i]);
-        return found;
-    }
-    found = 0;   /* the groups of four on their own */
-    for (int g = 0; g < 4; g++)
-        if ((lanes >> (4 * g)) & 15)
-            found |= kdrt__intersect4(tree, rays + 4 * g, (lanes >> (4 * g)) & 15, hits + 4 * g) << (4 * g);
-    return found;
+    return packet_query(tree, 0, PACKET_GROUPS, rays, lanes, hits);
 }
 
 int kdrt__occluded16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
 {
-    int found = -1;
-#if KDRT__LEAF4
-    found = traverse_packet(tree, 1, PACKET_GROUPS, rays, lanes, NULL);
-#endif
-    if (found >= 0) return found;
-    found = 0;
-    for (int g = 0; g < 4; g++)
-        if ((lanes >> (4 * g)) & 15) found |= kdrt__occluded4(tree, rays + 4 * g, (lanes >> (4 * g)) & 15) << (4 * g);
-    return found;
+    return packet_query(tree, 1, PACKET_GROUPS, rays, lanes, NULL);
 }
 
 int kdrt__packet_walk(const kdrt_tree *tree, int any, int n, const kdrt_ray *rays, int lanes, kdrt_hit *hits)
