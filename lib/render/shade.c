@@ -370,19 +370,14 @@ static void direct_light(const kdrt__render_ctx *ctx, const surface *sf, float o
     emitters_light(ctx, sf, opacity, rng, rgb, counters);
 }
 
-static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
-                  kdrt__rng *rng, float rgb[3], kdrt__counters *counters);
-
-static void trace_secondary(const kdrt__render_ctx *ctx, const surface *sf, const float dir[3], float side,
-                            uint32_t depth, float weight, kdrt__rng *rng, float rgb[3],
-                            kdrt__counters *counters)
+/* A secondary ray from the surface point along dir, its origin offset to the side (+1: the
+ * geometric normal's, -1: the other). */
+static void secondary_ray(const surface *sf, const float dir[3], float side, kdrt_ray *r)
 {
-    kdrt_ray r;
-    kdrt__v3_madd(r.org, sf->p, side * sf->eps, sf->ng);
-    kdrt__v3_copy(r.dir, dir);
-    r.tnear = 0.0f;
-    r.tfar = INFINITY;
-    trace(ctx, &r, depth, weight, rng, rgb, counters);
+    kdrt__v3_madd(r->org, sf->p, side * sf->eps, sf->ng);
+    kdrt__v3_copy(r->dir, dir);
+    r->tnear = 0.0f;
+    r->tfar = INFINITY;
 }
 
 static void mirror(const float d[3], const float n[3], float r[3])
@@ -437,50 +432,8 @@ static bool shade_begin(const kdrt__render_ctx *ctx, const float dir[3], const k
     return true;
 }
 
-/* After the direct light: the refracted and reflected rays. */
-static void shade_secondary(const kdrt__render_ctx *ctx, const shading *sh, uint32_t depth, float weight,
-                            kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
-{
-    if (depth >= ctx->opt.max_depth) return;
-    const surface *sf = &sh->sf;
-    const kdrt_material *m = sf->m;
-    const float *d = sh->d;
-    float transparency = sh->transparency;
-    float tmp[3];
-    float tir_weight = 0.0f;   /* transmitted share turned into reflection by TIR */
-    if (transparency > 0.0f) {
-        float wt = weight * transparency * max3(m->transmission_filter);
-        if (wt >= ctx->opt.min_contribution) {
-            float ior = m->ior > 0.0f ? m->ior : 1.0f;
-            float eta = sf->entering ? 1.0f / ior : ior, t[3];
-            bool ok = refract(d, sf->n, eta, t);
-            /* A shading normal can bend the ray to the wrong side; then use the geometric one. */
-            if (ok && kdrt__v3_dot(t, sf->ng) >= 0.0f) ok = refract(d, sf->ng, eta, t);
-            if (ok) {
-                counters->refraction++;
-                trace_secondary(ctx, sf, t, -1.0f, depth + 1, wt, rng, tmp, counters);
-                for (int i = 0; i < 3; i++) rgb[i] += transparency * m->transmission_filter[i] * tmp[i];
-            } else {
-                tir_weight = transparency;
-            }
-        }
-    }
-    float spec_max = max3(m->specular);
-    float tint[3];
-    for (int i = 0; i < 3; i++) tint[i] = spec_max > 0.0f ? maxf(m->specular[i], 0.0f) / spec_max : 1.0f;
-    float kr = sh->reflectivity;
-    if (kr > 0.0f || tir_weight > 0.0f) {
-        float wr = weight * maxf(kr * max3(tint), tir_weight);
-        if (wr >= ctx->opt.min_contribution) {
-            float r[3];
-            mirror(d, sf->n, r);
-            if (kdrt__v3_dot(r, sf->ng) <= 0.0f) mirror(d, sf->ng, r);
-            counters->reflection++;
-            trace_secondary(ctx, sf, r, 1.0f, depth + 1, wr, rng, tmp, counters);
-            for (int i = 0; i < 3; i++) rgb[i] += (kr * tint[i] + tir_weight) * tmp[i];
-        }
-    }
-}
+static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
+                       const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters);
 
 static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
                   kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
@@ -493,7 +446,7 @@ static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t dep
     shading sh;
     if (!shade_begin(ctx, ray->dir, &hit, &sh, rgb)) return;
     if (sh.lit) direct_light(ctx, &sh.sf, sh.opacity, rng, rgb, counters);
-    shade_secondary(ctx, &sh, depth, weight, rng, rgb, counters);
+    secondary4(ctx, &sh, 1, depth, &weight, &rng, rgb, counters);   /* lane 0 only */
 }
 
 /* The sampling state of the camera sample at image point (x, y): a hash of the seed and the
@@ -519,9 +472,10 @@ void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb
 static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
                    const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters);
 
-/* The secondary rays of shade_secondary for the shaded lanes of a packet, each kind (refraction,
- * then reflection) traced as a packet by trace4, each lane's colour updated in shade_secondary's
- * order with its values. */
+/* After the direct light: the refracted and the reflected rays of the shaded lanes of a packet
+ * (sh, weight, rng and rgb indexed by lane; only the lanes of `shaded` are read). Refraction
+ * first, then reflection, each kind traced as one packet by trace4, and each lane's colour
+ * updated in that order: a lane gets what it gets alone (trace() calls this for its one lane). */
 static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
                        const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters)
 {
@@ -546,10 +500,7 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
             continue;
         }
         counters->refraction++;
-        kdrt__v3_madd(r[i].org, sf->p, -sf->eps, sf->ng);
-        kdrt__v3_copy(r[i].dir, t);
-        r[i].tnear = 0.0f;
-        r[i].tfar = INFINITY;
+        secondary_ray(sf, t, -1.0f, &r[i]);
         go |= 1 << i;
     }
     if (go) {
@@ -577,10 +528,7 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         mirror(sh[i].d, sf->n, d);
         if (kdrt__v3_dot(d, sf->ng) <= 0.0f) mirror(sh[i].d, sf->ng, d);
         counters->reflection++;
-        kdrt__v3_madd(r[i].org, sf->p, sf->eps, sf->ng);
-        kdrt__v3_copy(r[i].dir, d);
-        r[i].tnear = 0.0f;
-        r[i].tfar = INFINITY;
+        secondary_ray(sf, d, 1.0f, &r[i]);
         for (int k = 0; k < 3; k++) mix[i][k] = kr * tint[k] + tir_weight[i];
         go |= 1 << i;
     }
