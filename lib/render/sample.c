@@ -4,41 +4,66 @@
 
 #include <string.h>
 
-void kdrt__sample_pixel(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, float rgb[3],
-                        kdrt__counters *counters)
+/* The n x n samples of pixel (px, py), n = aa_grid: sample k = j n + i sits in sub-cell (i, j),
+ * at its centre (uniform) or at a jittered position whose offsets come from a hash of (seed,
+ * pixel), drawn in sample order, so no sample depends on the traversal order. */
+static kdrt__rng aa_rng(const kdrt_render_options *o, uint32_t px, uint32_t py)
 {
-    const kdrt_render_options *o = &ctx->opt;
-    float x = (float)px, y = (float)py;
-    if (o->aa_mode == KDRT_AA_OFF || o->aa_grid <= 1) {
-        counters->primary++;
-        kdrt__trace_camera(ctx, x + 0.5f, y + 0.5f, rgb, counters);
-        return;
-    }
+    kdrt__rng rng = {kdrt__mix64(o->seed ^ 0x6a09e667f3bcc909ull ^ kdrt__mix64(((uint64_t)px << 32) | (uint64_t)py))};
+    return rng;
+}
+
+static void aa_point(const kdrt_render_options *o, kdrt__rng *rng, uint32_t k, uint32_t px, uint32_t py,
+                     float *sx, float *sy)
+{
     uint32_t n = o->aa_grid;
     bool jitter = o->aa_mode == KDRT_AA_JITTER;
-    /* Jitter offsets come from a hash of (seed, pixel), independent of the traversal order. */
-    kdrt__rng rng = {kdrt__mix64(o->seed ^ 0x6a09e667f3bcc909ull ^
-                                 kdrt__mix64(((uint64_t)px << 32) | (uint64_t)py))};
-    float sum[3] = {0.0f, 0.0f, 0.0f}, c[3];
     float inv = 1.0f / (float)n;
-    for (uint32_t j = 0; j < n; j++)
-        for (uint32_t i = 0; i < n; i++) {
-            float ox = jitter ? kdrt__rng_float(&rng) : 0.5f;
-            float oy = jitter ? kdrt__rng_float(&rng) : 0.5f;
-            kdrt__trace_camera(ctx, x + ((float)i + ox) * inv, y + ((float)j + oy) * inv, c, counters);
-            kdrt__v3_add(sum, sum, c);
-        }
+    float ox = jitter ? kdrt__rng_float(rng) : 0.5f;
+    float oy = jitter ? kdrt__rng_float(rng) : 0.5f;
+    *sx = (float)px + ((float)(k % n) + ox) * inv;
+    *sy = (float)py + ((float)(k / n) + oy) * inv;
+}
+
+/* The pixel's colour from the sum of its samples, and its counts. */
+static void aa_finish(const kdrt_render_options *o, const float sum[3], float rgb[3], kdrt__counters *counters)
+{
+    uint32_t n = o->aa_grid;
     counters->primary++;
     counters->supersample += (uint64_t)n * n - 1;
     counters->pixels_supersampled++;
     kdrt__v3_scale(rgb, sum, 1.0f / (float)(n * n));
 }
 
+static bool one_sample(const kdrt_render_options *o)
+{
+    return o->aa_mode == KDRT_AA_OFF || o->aa_grid <= 1;
+}
+
+void kdrt__sample_pixel(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py, float rgb[3],
+                        kdrt__counters *counters)
+{
+    const kdrt_render_options *o = &ctx->opt;
+    if (one_sample(o)) {
+        counters->primary++;
+        kdrt__trace_camera(ctx, (float)px + 0.5f, (float)py + 0.5f, rgb, counters);
+        return;
+    }
+    kdrt__rng rng = aa_rng(o, px, py);
+    float sum[3] = {0.0f, 0.0f, 0.0f}, c[3], sx, sy;
+    for (uint32_t k = 0; k < o->aa_grid * o->aa_grid; k++) {
+        aa_point(o, &rng, k, px, py, &sx, &sy);
+        kdrt__trace_camera(ctx, sx, sy, c, counters);
+        kdrt__v3_add(sum, sum, c);
+    }
+    aa_finish(o, sum, rgb, counters);
+}
+
 void kdrt__sample_pixels4(const kdrt__render_ctx *ctx, const uint32_t px[4], const uint32_t py[4], int lanes,
                           float *rgb, kdrt__counters *counters)
 {
     const kdrt_render_options *o = &ctx->opt;
-    if (o->aa_mode == KDRT_AA_OFF || o->aa_grid <= 1) {
+    if (one_sample(o)) {
         float x[4], y[4];
         for (int i = 0; i < 4; i++) {
             x[i] = (float)px[i] + 0.5f;
@@ -48,33 +73,19 @@ void kdrt__sample_pixels4(const kdrt__render_ctx *ctx, const uint32_t px[4], con
         kdrt__trace_camera4(ctx, x, y, lanes, rgb, counters);
         return;
     }
-    /* n x n samples: each pixel's own, four at a time, summed in the order of sample_pixel */
+    /* n x n samples: each pixel's own, four at a time, summed in sample order as sample_pixel */
+    uint32_t total = o->aa_grid * o->aa_grid;
     for (int i = 0; i < 4; i++) {
         if (!((lanes >> i) & 1)) continue;
-        uint32_t n = o->aa_grid;
-        bool jitter = o->aa_mode == KDRT_AA_JITTER;
-        kdrt__rng rng = {kdrt__mix64(o->seed ^ 0x6a09e667f3bcc909ull ^
-                                     kdrt__mix64(((uint64_t)px[i] << 32) | (uint64_t)py[i]))};
-        float x = (float)px[i], y = (float)py[i], inv = 1.0f / (float)n;
+        kdrt__rng rng = aa_rng(o, px[i], py[i]);
         float sum[3] = {0.0f, 0.0f, 0.0f}, sx[4], sy[4], c[12];
-        uint32_t total = n * n;
         for (uint32_t k = 0; k < total; k += 4) {
-            int m = 0;
-            for (uint32_t l = 0; l < 4 && k + l < total; l++) {
-                uint32_t si = (k + l) % n, sj = (k + l) / n;
-                float ox = jitter ? kdrt__rng_float(&rng) : 0.5f;
-                float oy = jitter ? kdrt__rng_float(&rng) : 0.5f;
-                sx[l] = x + ((float)si + ox) * inv;
-                sy[l] = y + ((float)sj + oy) * inv;
-                m |= 1 << l;
-            }
-            kdrt__trace_camera4(ctx, sx, sy, m, c, counters);
-            for (uint32_t l = 0; l < 4 && k + l < total; l++) kdrt__v3_add(sum, sum, c + 3 * l);
+            uint32_t m = total - k < 4 ? total - k : 4;
+            for (uint32_t l = 0; l < m; l++) aa_point(o, &rng, k + l, px[i], py[i], &sx[l], &sy[l]);
+            kdrt__trace_camera4(ctx, sx, sy, (int)((1u << m) - 1u), c, counters);
+            for (uint32_t l = 0; l < m; l++) kdrt__v3_add(sum, sum, c + 3 * l);
         }
-        counters->primary++;
-        counters->supersample += (uint64_t)n * n - 1;
-        counters->pixels_supersampled++;
-        kdrt__v3_scale(rgb + 3 * i, sum, 1.0f / (float)(n * n));
+        aa_finish(o, sum, rgb + 3 * i, counters);
     }
 }
 
