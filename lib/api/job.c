@@ -217,10 +217,16 @@ static void serial_step(kdrt_job *job)
 }
 
 /* How long a thread that reached a barrier first polls for the others before it sleeps on
- * barrier_cv, in polls of about 40 ns (a pause each): about 50 us. Phases end close together
- * (the cost buffer balances them), and on a virtual machine a thread woken from a condition
- * variable can take a millisecond to run again, which the level it wakes for then waits. */
-#define BARRIER_POLLS 1200
+ * barrier_cv: 2 ms (the clock is read every 256 polls of a pause each, about 10 us). Phases end
+ * close together (the cost buffer balances them), but the last thread to arrive then runs the
+ * serial step, and on a virtual machine a thread woken from a condition variable can take a
+ * millisecond or more to run again, which the level it wakes for then waits: with a 50 us poll,
+ * bench joblev showed whole levels (spacing 32, 8, 4 on bunny, 2 threads) traced by one thread
+ * while the other was still waking, and the final level starting 7 ms late on one thread.
+ * libgomp's barriers spin for the same reason (GOMP_SPINCOUNT); a job's waste is at most 2 ms
+ * of one thread per level. */
+#define BARRIER_POLL_SECONDS 2e-3
+#define BARRIER_POLLS_PER_CLOCK 256
 
 static inline void cpu_relax(void)
 {
@@ -243,9 +249,11 @@ static bool barrier(kdrt_job *job)
         pthread_cond_broadcast(&job->barrier_cv);
     } else {
         pthread_mutex_unlock(&job->mu);
-        for (int i = 0; i < BARRIER_POLLS; i++) {
+        double until = kdrt__now() + BARRIER_POLL_SECONDS;
+        for (int i = 1;; i++) {
             if (__atomic_load_n(&job->barrier_generation, __ATOMIC_ACQUIRE) != gen) break;
             cpu_relax();
+            if (i % BARRIER_POLLS_PER_CLOCK == 0 && kdrt__now() > until) break;
         }
         pthread_mutex_lock(&job->mu);
         while (gen == job->barrier_generation) pthread_cond_wait(&job->barrier_cv, &job->mu);

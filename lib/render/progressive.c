@@ -37,27 +37,29 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
         memset(f->row_traced, 0, ((size_t)h + 1) * sizeof *f->row_traced);
         goto sized;
     }
-    free(f->row_cost); free(f->row_traced); free(f->rows); free(f->rows2); free(f->pred);
-    free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
+    free(f->row_cost); free(f->row_traced); free(f->rows); free(f->pred);
+    free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n); free(f->gx); free(f->gy);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start); free(f->scratch);
     f->row_cost = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_cost);
     f->row_traced = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_traced);
-    /* Work items: at most one per (row, tile column), or one per row or corner row. */
-    size_t items = ((size_t)h + 1) * ((w + KDRT__TILE - 1) / KDRT__TILE + 1);
+    /* Work items: at most one per row or corner row (INTERP, CORNERS, ADAPTIVE), or per four grid
+     * rows and KDRT__ITEM_COLS grid columns (TRACE; grids have at most w columns, h rows). */
+    size_t items = ((size_t)h + 1) * ((w + KDRT__ITEM_COLS - 1) / KDRT__ITEM_COLS + 1);
     f->rows = kdrt__malloc_array(items, sizeof *f->rows);
-    f->rows2 = kdrt__malloc_array(items, sizeof *f->rows2);
+    f->gx = kdrt__malloc_array(w, sizeof *f->gx);
+    f->gy = kdrt__malloc_array(h, sizeof *f->gy);
     f->pred = kdrt__malloc_array(items, sizeof *f->pred);
     f->xa = kdrt__malloc_array(items, sizeof *f->xa);
     f->xb = kdrt__malloc_array(items, sizeof *f->xb);
-    f->item_cost = kdrt__malloc_array(items, 2 * sizeof *f->item_cost);
-    f->item_n = kdrt__malloc_array(items, 2 * sizeof *f->item_n);
+    f->item_cost = kdrt__malloc_array(items, KDRT__BLOCK * sizeof *f->item_cost);
+    f->item_n = kdrt__malloc_array(items, KDRT__BLOCK * sizeof *f->item_n);
     f->ix0 = kdrt__malloc_array(w, sizeof *f->ix0);
     f->ix1 = kdrt__malloc_array(w, sizeof *f->ix1);
     f->fx = kdrt__malloc_array(w, sizeof *f->fx);
     f->piece_start = kdrt__malloc_array((size_t)pieces + 1, sizeof *f->piece_start);
     f->scratch = kdrt__malloc_array((size_t)pieces * w, 6 * sizeof *f->scratch);
     f->piece_capacity = pieces;
-    if (!f->row_cost || !f->row_traced || !f->rows || !f->rows2 || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
+    if (!f->row_cost || !f->row_traced || !f->rows || !f->gx || !f->gy || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
         !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n) {
         f->piece_capacity = 0;   /* never reuse a partly allocated set */
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
@@ -87,7 +89,7 @@ void kdrt__prog_frame_free(kdrt__prog_frame *f)
 {
     free(f->canvas); free(f->image); free(f->cost); free(f->traced);
     free(f->row_cost); free(f->row_traced); free(f->corners); free(f->aa);
-    free(f->rows); free(f->rows2); free(f->pred); free(f->piece_start);
+    free(f->rows); free(f->gx); free(f->gy); free(f->pred); free(f->piece_start);
     free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->scratch);
     memset(f, 0, sizeof *f);
@@ -112,26 +114,27 @@ uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase 
     return n;
 }
 
-/* Values v in [0, n) with v = r (mod m), r < m. */
-static uint32_t residues_below(uint32_t n, uint32_t r, uint32_t m)
+/* The grid coordinates of level s along an axis of n pixels, ascending: the multiples of s and
+ * n - 1 (X_s or Y_s). Returns their number. */
+static uint32_t grid_list(uint32_t n, uint32_t s, uint32_t *out)
 {
-    return n > r ? (n - r - 1) / m + 1 : 0;
+    uint32_t k = 0;
+    for (uint32_t v = 0; v < n; v += s) out[k++] = v;
+    if ((n - 1) % s != 0) out[k++] = n - 1;
+    return k;
 }
 
-/* New pixels of row y at level s among the columns [xa, xb), and whether the row already holds
- * traced pixels (it is a row of the previous, twice as coarse level): then they are the odd
- * multiples of s except w - 1, which every level already has; otherwise the multiples of s and
- * w - 1. */
-static uint32_t new_in_segment(uint32_t w, uint32_t h, uint32_t s, bool first, uint32_t y,
-                               uint32_t xa, uint32_t xb, bool *old_row)
+/* New pixels of grid row y at level s among the grid columns [ca, cb), and whether the row
+ * already holds traced pixels (it is a row of Y_2s): then the new ones are the columns off
+ * X_2s. Column i of X_s is i * s except perhaps the last, w - 1, which is on every grid, so off
+ * X_2s are the odd indices other than the last. Otherwise every column is new. */
+static uint32_t new_in_row(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t y, uint32_t ca,
+                           uint32_t cb, bool *old_row)
 {
-    *old_row = !first && on_grid(y, h, 2 * s);
-    if (*old_row) {
-        uint32_t end = xb < w - 1 ? xb : w - 1;
-        return end > xa ? residues_below(end, s, 2 * s) - residues_below(xa, s, 2 * s) : 0;
-    }
-    uint32_t n = residues_below(xb, 0, s) - residues_below(xa, 0, s);
-    return n + ((w - 1) % s != 0 && xa <= w - 1 && w - 1 < xb);
+    *old_row = !p->first && on_grid(y, f->h, 2 * p->spacing);
+    if (!*old_row) return cb - ca;
+    uint32_t last = f->gx_n - 1;
+    return cb / 2 - ca / 2 - (ca <= last && last < cb && last % 2 == 1);
 }
 
 /* Mean traced cost per pixel of row y (0 when none traced). */
@@ -192,52 +195,52 @@ static void columns(uint32_t w, uint32_t s, uint32_t *ix0, uint32_t *ix1, float 
     }
 }
 
+/* Append the TRACE item of grid rows r0 .. r0 + 3 and grid columns ca .. ca + 15 (those that
+ * exist) to the plan, with its predicted time, unless it has no new pixels. */
+static void plan_trace_item(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t r0, uint32_t ca)
+{
+    uint32_t rn = f->gy_n - r0 < KDRT__BLOCK ? f->gy_n - r0 : KDRT__BLOCK;
+    uint32_t cb = f->gx_n - ca < KDRT__ITEM_COLS ? f->gx_n : ca + KDRT__ITEM_COLS;
+    double pred = 0.0;
+    uint32_t n = 0;
+    for (uint32_t r = 0; r < rn; r++) {
+        bool old_row;
+        uint32_t y = f->gy[r0 + r], k = new_in_row(f, p, y, ca, cb, &old_row);
+        pred += predicted_per_pixel(f, p, y, old_row) * k;
+        n += k;
+    }
+    if (n == 0) return;
+    uint32_t i = f->row_n++;
+    f->rows[i] = r0;
+    f->xa[i] = ca;
+    f->xb[i] = cb;
+    f->pred[i] = pred;
+    for (uint32_t r = 0; r < KDRT__BLOCK; r++) {
+        f->item_cost[KDRT__BLOCK * i + r] = 0.0;
+        f->item_n[KDRT__BLOCK * i + r] = 0;
+    }
+}
+
 void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
 {
     uint32_t w = f->w, h = f->h;
     f->row_n = 0;
     switch (p->kind) {
     case KDRT__PHASE_TRACE: {
+        /* Items in image order: bands of four grid rows top to bottom, in each band segments of
+         * KDRT__ITEM_COLS grid columns left to right. trace_item takes a segment's 4 x 4 blocks
+         * of grid points one packet each, like kdrt_render()'s 4 x 4 pixel blocks: a piece (a
+         * run of items) stays in a compact image region, and its packets are compact. At
+         * spacing 1 the blocks are kdrt_render()'s own; rows or two-row strips as items made the
+         * job's packets span 16 x 1 or 11 x 2 pixels, and its per-pixel cost 1.2 times
+         * kdrt_render()'s (bench_progressive). */
         uint32_t s = p->spacing;
-        /* Items in tile order: bands of KDRT__TILE image rows, in each band the tile columns
-         * left to right, in each tile column the band's grid rows. Rays of one piece thus stay
-         * in a compact image region, as in kdrt_render()'s tiles, instead of sweeping whole rows
-         * (on bunny and dragon-1600k whole-row order made the final level's kd-tree walks
-         * measurably slower than the one-shot render's; see bench_progressive).
-         * A row of the previous level (old: its new pixels are every other grid column) and the
-         * new row below it form one item, a strip traced column by column (trace_item), so that
-         * a packet of four rays covers a compact 3 x 2 cell block like kdrt_render()'s 2 x 2
-         * pixel blocks, not four cells of one row. */
-        for (uint32_t band = 0; band < h; band += KDRT__TILE) {
-            uint32_t band_end = band + KDRT__TILE < h ? band + KDRT__TILE : h;
-            for (uint32_t xa = 0; xa < w; xa += KDRT__TILE) {
-                uint32_t xb = xa + KDRT__TILE < w ? xa + KDRT__TILE : w;
-                for (uint32_t y = band; y < band_end; y++) {
-                    if (!on_grid(y, h, s)) continue;
-                    bool old_row;
-                    uint32_t n = new_in_segment(w, h, s, p->first, y, xa, xb, &old_row);
-                    if (n == 0) continue;
-                    uint32_t i = f->row_n++;
-                    f->rows[i] = y;
-                    f->rows2[i] = KDRT__NO_ROW;
-                    f->xa[i] = xa;
-                    f->xb[i] = xb;
-                    f->item_cost[2 * i] = f->item_cost[2 * i + 1] = 0.0;
-                    f->item_n[2 * i] = f->item_n[2 * i + 1] = 0;
-                    f->pred[i] = predicted_per_pixel(f, p, y, old_row) * n;
-                    uint32_t y1 = y + s;
-                    bool old1;
-                    if (old_row && y1 < band_end && on_grid(y1, h, s)) {
-                        uint32_t n1 = new_in_segment(w, h, s, p->first, y1, xa, xb, &old1);
-                        if (!old1 && n1) {
-                            f->rows2[i] = y1;
-                            f->pred[i] += predicted_per_pixel(f, p, y1, false) * n1;
-                            y = y1;   /* taken */
-                        }
-                    }
-                }
-            }
-        }
+        f->gx_n = grid_list(w, s, f->gx);
+        f->gy_n = grid_list(h, s, f->gy);
+        for (uint32_t band = 0; band < f->gy_n; band += KDRT__ITEM_COLS)
+            for (uint32_t ca = 0; ca < f->gx_n; ca += KDRT__ITEM_COLS)
+                for (uint32_t r0 = band; r0 < f->gy_n && r0 < band + KDRT__ITEM_COLS; r0 += KDRT__BLOCK)
+                    plan_trace_item(f, p, r0, ca);
         break;
     }
     case KDRT__PHASE_INTERP: {
@@ -270,7 +273,8 @@ static bool cancelled(const int32_t *cancel)
     return __atomic_load_n(cancel, __ATOMIC_RELAXED) != 0;
 }
 
-/* Pixels timed together: one clock read per group instead of per pixel. A clock_gettime costs
+/* Pixels timed together: the new pixels of one 4 x 4 block of grid points (16 at the first
+ * level, 12 at the others), one clock read per block instead of per pixel. A clock_gettime costs
  * about 23 ns here (vDSO, tsc clock source), a showcase pixel about 150 ns, so timing every
  * pixel alone was a 10-15 % overhead on the frame; per group of 8 it was under 2 %. Each pixel
  * of a group gets the group's mean cost: the cost buffer is then exact per row and per group,
@@ -314,67 +318,39 @@ static void trace_packet(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const
     }
 }
 
-/* Whether row y of level s traces column x, x in X_s: an old row (one of the previous level)
- * the odd multiples of s except w - 1, a new row all of X_s. */
-static inline bool row_needs(bool old_row, uint32_t x, uint32_t w, uint32_t s)
+/* The new pixels of the 4 x 4 block of grid points from grid column c0 and grid row r0 of item
+ * `item`, in the lane order of kdrt_render()'s blocks (its four 2 x 2 sub-blocks in turn),
+ * skipping the points of the previous level: into x, y and their rows in the block r. Returns
+ * how many. */
+static uint32_t block_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t item, uint32_t c0,
+                             uint32_t *x, uint32_t *y, uint32_t *r)
 {
-    return !old_row || (x % (2 * s) == s && x != w - 1);
-}
-
-/* The pixels of a trace item in order: the columns of X_s in [xa, xb) left to right, in each
- * the item's rows top to bottom. */
-typedef struct item_walk {
-    uint32_t w, s, xb, x, r, nrows, ys[2];
-    bool old[2], last_col;
-} item_walk;
-
-static bool item_next(item_walk *it, uint32_t *x, uint32_t *row)
-{
-    for (;;) {
-        if (it->x >= it->xb) {
-            if (!it->last_col) return false;
-            it->x = it->w - 1;   /* the extra last column; the next step leaves the segment */
-            it->last_col = false;
-        }
-        while (it->r < it->nrows) {
-            uint32_t r = it->r++;
-            if (row_needs(it->old[r], it->x, it->w, it->s)) {
-                *x = it->x;
-                *row = r;
-                return true;
-            }
-        }
-        it->r = 0;
-        it->x += it->s;
+    uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], cb = f->xb[item], g = 0;
+    for (uint32_t k = 0; k < 16; k++) {
+        uint32_t b = k >> 2;
+        uint32_t ci = c0 + 2 * (b & 1u) + (k & 1u), dj = 2 * (b >> 1) + ((k >> 1) & 1u);
+        if (ci >= cb || r0 + dj >= f->gy_n) continue;
+        uint32_t px = f->gx[ci], py = f->gy[r0 + dj];
+        if (!p->first && on_grid(px, f->w, s2) && on_grid(py, f->h, s2)) continue;
+        x[g] = px;
+        y[g] = py;
+        r[g] = dj;
+        g++;
     }
+    return g;
 }
 
 static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
                        uint32_t item, const int32_t *cancel, kdrt__counters *counters)
 {
-    uint32_t w = f->w, s = p->spacing, xa = f->xa[item];
-    item_walk it;
-    memset(&it, 0, sizeof it);
-    it.w = w;
-    it.s = s;
-    it.xb = f->xb[item];
-    it.x = (xa + s - 1) / s * s;
-    it.ys[0] = f->rows[item];
-    it.ys[1] = f->rows2[item];
-    it.nrows = it.ys[1] == KDRT__NO_ROW ? 1 : 2;
-    for (uint32_t r = 0; r < it.nrows; r++) it.old[r] = !p->first && on_grid(it.ys[r], f->h, 2 * s);
-    /* X_s holds w - 1: the extra last column, when it is in this segment */
-    it.last_col = (w - 1) % s != 0 && xa <= w - 1 && w - 1 < it.xb;
-    double row_time[2] = {0.0, 0.0}, t = kdrt__now();
-    uint32_t row_n[2] = {0, 0};
-    /* Pixels are taken in groups of GROUP, traced as one packet and timed together. */
-    for (;;) {
-        uint32_t gx[GROUP], gy[GROUP], gr[GROUP], g = 0;
-        while (g < GROUP && item_next(&it, &gx[g], &gr[g])) {
-            gy[g] = it.ys[gr[g]];
-            g++;
-        }
-        if (g == 0) break;
+    uint32_t w = f->w;
+    double row_time[KDRT__BLOCK] = {0.0}, t = kdrt__now();
+    uint32_t row_n[KDRT__BLOCK] = {0};
+    /* Each block's new pixels are traced as one packet and timed together. */
+    for (uint32_t c0 = f->xa[item]; c0 < f->xb[item]; c0 += KDRT__BLOCK) {
+        uint32_t gx[GROUP], gy[GROUP], gr[GROUP];
+        uint32_t g = block_pixels(f, p, item, c0, gx, gy, gr);
+        if (g == 0) continue;
         if (cancelled(cancel)) return false;
         trace_packet(ctx, f, gx, gy, g, counters);
         double t1 = kdrt__now();
@@ -387,9 +363,9 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
         t = t1;
     }
     /* Several items (threads) share a row: the row sums are made in kdrt__prog_fold. */
-    for (uint32_t r = 0; r < 2; r++) {
-        f->item_cost[2 * item + r] = row_time[r];
-        f->item_n[2 * item + r] = row_n[r];
+    for (uint32_t r = 0; r < KDRT__BLOCK; r++) {
+        f->item_cost[KDRT__BLOCK * item + r] = row_time[r];
+        f->item_n[KDRT__BLOCK * item + r] = row_n[r];
     }
     return true;
 }
@@ -397,14 +373,12 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
 void kdrt__prog_fold(kdrt__prog_frame *f, const kdrt__phase *p)
 {
     if (p->kind != KDRT__PHASE_TRACE) return;
-    for (uint32_t i = 0; i < f->row_n; i++) {
-        f->row_cost[f->rows[i]] += f->item_cost[2 * i];
-        f->row_traced[f->rows[i]] += f->item_n[2 * i];
-        if (f->rows2[i] != KDRT__NO_ROW) {
-            f->row_cost[f->rows2[i]] += f->item_cost[2 * i + 1];
-            f->row_traced[f->rows2[i]] += f->item_n[2 * i + 1];
+    for (uint32_t i = 0; i < f->row_n; i++)
+        for (uint32_t r = 0; r < KDRT__BLOCK && f->rows[i] + r < f->gy_n; r++) {
+            uint32_t y = f->gy[f->rows[i] + r];
+            f->row_cost[y] += f->item_cost[KDRT__BLOCK * i + r];
+            f->row_traced[y] += f->item_n[KDRT__BLOCK * i + r];
         }
-    }
 }
 
 /* The original design's weights (thesis eq. 2.4.7-2.4.9): wx = 1 - fx, wy = 1 - fy, each

@@ -29,9 +29,8 @@ typedef struct kdrt__phase {
 } kdrt__phase;
 
 #define KDRT__MAX_PHASES 40
-#define KDRT__TILE 16u        /* TRACE work items: the pixels of one row, or of a strip of two
-                               * rows, within a 16-wide tile column */
-#define KDRT__NO_ROW UINT32_MAX
+#define KDRT__BLOCK 4u        /* TRACE: blocks of 4 x 4 grid points, each one packet */
+#define KDRT__ITEM_COLS 16u   /* TRACE work items: 4 grid rows by 16 grid columns (4 blocks) */
 
 typedef struct kdrt__prog_frame {
     uint32_t w, h;
@@ -47,16 +46,19 @@ typedef struct kdrt__prog_frame {
     size_t aa_capacity;
 
     /* Plan of the current phase: work items 0..row_n), split into pieces
-     * [piece_start[k], piece_start[k+1]) of about equal predicted time. Item i is row rows[i]
-     * (TRACE: its columns [xa[i], xb[i]), in tile order, and with it row rows2[i] unless that
-     * is KDRT__NO_ROW; INTERP: the band of rows from rows[i]; CORNERS, ADAPTIVE: the whole row). */
-    uint32_t *rows, *rows2;
+     * [piece_start[k], piece_start[k+1]) of about equal predicted time. TRACE: item i is the
+     * grid rows gy[rows[i]] .. gy[rows[i] + 3] (those that exist) by the grid columns
+     * gx[xa[i]] .. gx[xb[i] - 1], at most KDRT__ITEM_COLS of them. INTERP: the band of image rows
+     * from rows[i]; CORNERS, ADAPTIVE: image row rows[i], whole. */
+    uint32_t *rows;
     uint32_t *xa, *xb;
     uint32_t row_n;
+    uint32_t *gx, *gy;        /* TRACE: the level's grid columns X_s and rows Y_s, ascending */
+    uint32_t gx_n, gy_n;
     double *pred;             /* predicted seconds per item (scratch) */
-    double *item_cost;        /* TRACE: seconds item i took in rows[i] and rows2[i] (2 per item), */
-    uint32_t *item_n;         /*   and its traced pixels there; summed into row_cost / row_traced
-                               *   by kdrt__prog_fold */
+    double *item_cost;        /* TRACE: seconds item i took in each of its grid rows (4 per */
+    uint32_t *item_n;         /*   item), and its traced pixels there; summed into row_cost /
+                               *   row_traced by kdrt__prog_fold */
     uint32_t *piece_start;    /* pieces + 1 */
     uint32_t piece_n, piece_capacity;
     double predicted_total;   /* sum of pred over the phase, seconds (0 when unknown) */
