@@ -14,6 +14,9 @@ triangle count grows 16-fold. Each scene is loaded and built once.
 Thread scaling: kdrt_render() for every schedule (static, dynamic, guided) and 1..P threads,
 the configurations interleaved run by run so that a shared machine's slow phases fall on all of
 them; S(P) = T(1)/T(P) and E(P) = S(P)/P from the medians (per schedule, T(1) of that schedule).
+Each run renders two frames back to back: the second is the frame time (frames that follow each
+other, as in an animation or a viewer), the first, after a pause with OpenMP's threads asleep,
+is kept as "after idle" beside it.
 Progressive: one kdrt_job per thread count, frames restarted with the same camera: time to the
 first (coarsest, spacing 32) image, to each level and to the final image, against the one-shot
 kdrt_render() of the same frame (dynamic schedule). This is our own measurement through the
@@ -55,24 +58,35 @@ def thread_scaling(kdrt, tree, camera, a):
             for _ in range(a.warmup):
                 kdrt.render(tree, camera, threads=p, schedule=s)
                 time.sleep(OMP_IDLE_S)
+    cold = {k: [] for k in times}
     for r in range(a.runs):
         for s in SCHEDULES:
             for p in range(1, a.threads_max + 1):
+                # Two frames in a row: the first after the pause (OpenMP's threads asleep: on
+                # this VM waking the second one costs up to a millisecond), the second as in an
+                # animation or a viewer, whose frames follow each other. The second is the frame
+                # time; the first is reported beside it.
+                _, st0 = kdrt.render(tree, camera, return_stats=True, threads=p, schedule=s)
                 _, st = kdrt.render(tree, camera, return_stats=True, threads=p, schedule=s)
+                cold[(s, p)].append(st0.seconds)
                 times[(s, p)].append(st.seconds)
                 rays = rays_of(st)
                 time.sleep(OMP_IDLE_S)   # the next configuration starts without spinning threads
     out = []
     for s in SCHEDULES:
         t1 = common.summary(times[(s, 1)])["median"]
+        c1 = common.summary(cold[(s, 1)])["median"]
         for p in range(1, a.threads_max + 1):
-            sm = common.summary(times[(s, p)])
+            sm, cm = common.summary(times[(s, p)]), common.summary(cold[(s, p)])
             sp = t1 / sm["median"]
             out.append({"schedule": s, "threads": p, "seconds": sm, "seconds_all": times[(s, p)],
                         "rays": rays, "mrays_per_s": rays / sm["median"] / 1e6,
-                        "speedup": sp, "efficiency": sp / p})
-            log("  %-7s P=%d  %.4f s (min %.4f max %.4f)  S=%.3f E=%.3f" % (
-                s, p, sm["median"], sm["min"], sm["max"], sp, sp / p))
+                        "speedup": sp, "efficiency": sp / p,
+                        "after_idle_seconds": cm, "after_idle_seconds_all": cold[(s, p)],
+                        "after_idle_efficiency": c1 / cm["median"] / p})
+            log("  %-7s P=%d  %.4f s (min %.4f max %.4f)  S=%.3f E=%.3f; after idle %.4f s E=%.3f" % (
+                s, p, sm["median"], sm["min"], sm["max"], sp, sp / p, cm["median"],
+                c1 / cm["median"] / p))
     return out
 
 

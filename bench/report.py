@@ -215,16 +215,22 @@ def render_sections(docs, lines):
 
     lines.append("### Thread scaling\n")
     lines.append("`kdrt_render` at %dx%d, per OpenMP schedule; S(P) = T(1)/T(P), E(P) = S(P)/P "
-                 "from the medians of %d interleaved runs. Frame times in ms, median "
+                 "from the medians of %d interleaved runs. Each run renders two frames back to "
+                 "back after a pause: the second is the frame time (frames that follow each "
+                 "other, as in an animation or a viewer); the first, with OpenMP's threads asleep "
+                 "after the pause, is listed as \"after idle\". Frame times in ms, median "
                  "[min–max].\n" % (res["size"], res["size"], res["runs"]))
     rows = []
     for s in res["thread_scaling"]:
         for c in s["configs"]:
+            ai = c.get("after_idle_seconds")
             rows.append([s["scene"], c["schedule"], c["threads"], summ(c["seconds"], 1, 1e3),
                          fmt(1.0 / c["seconds"]["median"], 1), fmt(c["mrays_per_s"], 2),
-                         fmt(c["speedup"], 3), fmt(c["efficiency"], 3)])
-    lines.append(table(["scene", "schedule", "P", "frame ms", "fps", "Mrays/s", "S(P)", "E(P)"],
-                       rows) + "\n")
+                         fmt(c["speedup"], 3), fmt(c["efficiency"], 3),
+                         summ(ai, 1, 1e3) if ai else "–",
+                         fmt(c["after_idle_efficiency"], 3) if ai else "–"])
+    lines.append(table(["scene", "schedule", "P", "frame ms", "fps", "Mrays/s", "S(P)", "E(P)",
+                        "after idle ms", "E(P) after idle"], rows) + "\n")
     pj = [(s, s["progressive"]) for s in res["thread_scaling"] if s.get("progressive")]
     if pj:
         lines.append("Progressive jobs (`kdrt_job`, grid spacing 32 → 1, bilinear "
