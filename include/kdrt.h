@@ -756,14 +756,18 @@ KDRT_API kdrt_status kdrt_render_tile(const kdrt_tree *tree, const kdrt_camera *
 
 /** Image file formats. */
 typedef enum kdrt_image_format {
-    KDRT_IMAGE_AUTO = 0, /**< from the extension: .png, .ppm, .pfm (case-insensitive) */
+    KDRT_IMAGE_AUTO = 0, /**< from the extension: .png, .ppm, .pfm, .hdr (case-insensitive) */
     KDRT_IMAGE_PNG = 1,  /**< 8-bit sRGB */
     KDRT_IMAGE_PPM = 2,  /**< binary P6, 8-bit sRGB */
-    KDRT_IMAGE_PFM = 3   /**< "PF" 32-bit float little-endian, linear, unclamped, bottom row first */
+    KDRT_IMAGE_PFM = 3,  /**< "PF" 32-bit float little-endian, linear, unclamped, bottom row first */
+    KDRT_IMAGE_HDR = 4   /**< Radiance RGBE (.hdr), linear, top row first, 8-bit mantissas with a
+                              shared exponent (relative precision about 1/256 of the brightest
+                              channel); negative and NaN values are written as 0, values above
+                              1e38 as 1e38. @since 0.1 */
 } kdrt_image_format;
 
 /** Write an image of linear RGB floats (w*h*3, row-major from the top; borrowed for the call).
- *  8-bit formats clamp each value to [0, 1] (NaN gives 0) and apply the sRGB transfer curve
+ *  PFM keeps the floats exactly, HDR (Radiance RGBE) approximately. 8-bit formats clamp each value to [0, 1] (NaN gives 0) and apply the sRGB transfer curve
  *  (IEC 61966-2-1) before rounding. The file is written to a temporary file in the same folder
  *  and renamed over path, so readers never see a partial image.
  *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, zero size, unknown format or extension),

@@ -24,12 +24,13 @@ enum { EXIT_USAGE = 1, EXIT_INPUT = 2, EXIT_OUTPUT = 3, EXIT_OTHER = 5 };
 static void usage(FILE *f, const view_opts *d)
 {
     fprintf(f,
-            "usage: kdrender INPUT(.obj|.obj.gz|.kdtree) -o OUTPUT(.png|.ppm|.pfm) [options]\n"
+            "usage: kdrender INPUT(.obj|.obj.gz|.kdtree) -o OUTPUT(.png|.ppm|.pfm|.hdr) [options]\n"
             "\n"
             "Ray trace a scene (Phong shading, shadows, reflection, refraction) and write an image.\n"
             "\n"
             "image:\n"
-            "  -o, --output FILE        .png / .ppm (8-bit sRGB) or .pfm (linear float), by extension\n");
+            "  -o, --output FILE        .png / .ppm (8-bit sRGB), .pfm (linear float) or .hdr\n"
+            "                           (Radiance RGBE, linear), by extension\n");
     view_opts_usage(f, VO_SIZE, d);
     fputs("camera (default: --view fit):\n", f);
     view_opts_usage(f, VO_CAMERA, d);
@@ -184,8 +185,9 @@ int main(int argc, char **argv)
         fprintf(stderr, "kdrender: no output image (-o OUTPUT.png)\n");
         return EXIT_USAGE;
     }
-    if (!cli_ends_with(output, ".png") && !cli_ends_with(output, ".ppm") && !cli_ends_with(output, ".pfm")) {
-        fprintf(stderr, "kdrender: output '%s' must end in .png, .ppm or .pfm\n", output);
+    if (!cli_ends_with(output, ".png") && !cli_ends_with(output, ".ppm") && !cli_ends_with(output, ".pfm") &&
+        !cli_ends_with(output, ".hdr")) {
+        fprintf(stderr, "kdrender: output '%s' must end in .png, .ppm, .pfm or .hdr\n", output);
         return EXIT_USAGE;
     }
     if (view_opts_check(&vo, stderr)) return EXIT_USAGE;

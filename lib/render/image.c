@@ -1,4 +1,5 @@
-/* image.c - PNG (stb_image_write), binary PPM and PFM writers, written atomically. */
+/* image.c - PNG and Radiance HDR (stb_image_write), binary PPM and PFM writers, written
+ * atomically. */
 #include "core/core.h"
 
 #include <errno.h>
@@ -22,7 +23,8 @@
 #endif
 #define STB_IMAGE_WRITE_STATIC
 #define STB_IMAGE_WRITE_IMPLEMENTATION
-#define STBI_WRITE_NO_STDIO
+/* Not STBI_WRITE_NO_STDIO: in the Debian 12 stb (git 20220908) it also hides
+ * stbi_write_hdr_to_func, which writes through a callback like the PNG writer. */
 #include <stb_image_write.h>
 #if defined(__GNUC__)
 #  pragma GCC diagnostic pop
@@ -78,6 +80,7 @@ static kdrt_image_format format_of(const char *path)
     if (!strcasecmp(dot, ".png")) return KDRT_IMAGE_PNG;
     if (!strcasecmp(dot, ".ppm")) return KDRT_IMAGE_PPM;
     if (!strcasecmp(dot, ".pfm")) return KDRT_IMAGE_PFM;
+    if (!strcasecmp(dot, ".hdr")) return KDRT_IMAGE_HDR;
     return KDRT_IMAGE_AUTO;
 }
 
@@ -111,6 +114,15 @@ static bool write_body(FILE *f, const float *rgb, uint32_t w, uint32_t h, kdrt_i
         }
         return !ferror(f);
     }
+    if (fmt == KDRT_IMAGE_HDR) {
+        /* RGBE has no sign and no NaN; its exponent byte overflows above about 1.7e38 */
+        float *c = malloc(n * sizeof *c);
+        if (!c) return false;
+        for (size_t i = 0; i < n; i++) c[i] = rgb[i] > 0.0f ? (rgb[i] < 1e38f ? rgb[i] : 1e38f) : 0.0f;
+        bool ok = stbi_write_hdr_to_func(stb_to_file, f, (int)w, (int)h, 3, c) != 0;
+        free(c);
+        return ok && !ferror(f);
+    }
     unsigned char *px = malloc(n);
     if (!px) return false;
     float bounds[256];
@@ -134,9 +146,9 @@ kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32_t w, uin
     if (w == 0 || h == 0 || w > 65536 || h > 65536)
         return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "kdrt_image_write: size %ux%u not in [1, 65536]", w, h);
     kdrt_image_format fmt = format == KDRT_IMAGE_AUTO ? format_of(path) : format;
-    if (fmt != KDRT_IMAGE_PNG && fmt != KDRT_IMAGE_PPM && fmt != KDRT_IMAGE_PFM)
+    if (fmt != KDRT_IMAGE_PNG && fmt != KDRT_IMAGE_PPM && fmt != KDRT_IMAGE_PFM && fmt != KDRT_IMAGE_HDR)
         return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT,
-                          "kdrt_image_write: %s: unknown image format (use .png, .ppm or .pfm)", path);
+                          "kdrt_image_write: %s: unknown image format (use .png, .ppm, .pfm or .hdr)", path);
 
     /* Temporary file next to the target so rename() is atomic on the same file system. */
     size_t len = strlen(path);

@@ -75,6 +75,8 @@ expect 0 "ppm" -- "$kdrender" "$scene" -o "$tmp/a.ppm" $small
 check '[ "$(head -c 2 "$tmp/a.ppm")" = "P6" ]' "PPM magic"
 expect 0 "pfm, 1 thread static" -- "$kdrender" "$scene" -o "$tmp/t1.pfm" $small --aa adaptive --threads 1 --schedule static
 check '[ "$(head -c 2 "$tmp/t1.pfm")" = "PF" ]' "PFM magic"
+expect 0 "hdr" -- "$kdrender" "$scene" -o "$tmp/a.hdr" $small
+check '[ "$(head -c 10 "$tmp/a.hdr")" = "#?RADIANCE" ]' "Radiance HDR magic"
 expect 0 "pfm, 2 threads guided" -- "$kdrender" "$scene" -o "$tmp/t2.pfm" $small --aa adaptive --threads 2 --schedule guided,2 --tile 5
 check 'cmp -s "$tmp/t1.pfm" "$tmp/t2.pfm"' "same image for 1 and 2 threads"
 expect 0 "camera flags, lights, materials" -- "$kdrender" "$scene" -o "$tmp/c.png" $small \

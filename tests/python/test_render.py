@@ -149,6 +149,13 @@ def test_write_image_formats(tmp_path):
     kdrt.write_image(tmp_path / "a.out", img.astype(np.float64), format="ppm")
     data = (tmp_path / "a.out").read_bytes()
     assert data.startswith(b"P6") and len(data) >= 7 * 5 * 3
+    kdrt.write_image(tmp_path / "a.hdr", img)
+    hdr = (tmp_path / "a.hdr").read_bytes()
+    assert hdr.startswith(b"#?RADIANCE\n") and b"\n-Y 7 +X 5\n" in hdr
+    # width 5 < 8: flat RGBE pixels after the header, each within 1/256 of its brightest channel
+    px = np.frombuffer(hdr[hdr.index(b"+X 5\n") + 5:], np.uint8).reshape(7, 5, 4).astype(np.float64)
+    back = (px[:, :, :3] + 0.5) * np.exp2(px[:, :, 3:] - 136.0)
+    assert np.all(np.abs(back - img) <= img.max(axis=2, keepdims=True) / 256)
     kdrt.write_image(tmp_path / "grey.pfm", img[:, :, 0])
     assert kdrt.read_pfm(tmp_path / "grey.pfm").shape == (7, 5, 3)
     with pytest.raises(kdrt.InvalidArgumentError):

@@ -1131,6 +1131,62 @@ static void test_golden_cornell_water(void **state)
 /* ---------------------------------------------------------------------------------------- */
 /* Images, options, errors                                                                   */
 
+/* Radiance RGBE: a width under 8 is written flat (no run-length coding), so the pixels can be
+ * read back directly: 4 bytes r, g, b, e per pixel, value = (byte + 0.5) * 2^(e - 136). */
+static void test_image_write_hdr(const char *dir)
+{
+    const uint32_t w = 5, h = 3;
+    float img[5 * 3 * 3];
+    for (int i = 0; i < 45; i++) img[i] = 0.01f * (float)(i * i);   /* 0 .. 19.36 */
+    img[4] = -1.0f;
+    img[5] = NAN;
+    img[6] = INFINITY;
+    char path[512];
+    snprintf(path, sizeof path, "%s/a.hdr", dir);
+    assert_int_equal(kdrt_image_write(path, img, w, h, KDRT_IMAGE_AUTO), KDRT_OK);
+    FILE *f = fopen(path, "rb");
+    assert_non_null(f);
+    char line[128];
+    assert_non_null(fgets(line, sizeof line, f));
+    assert_string_equal(line, "#?RADIANCE\n");
+    bool format = false;
+    while (fgets(line, sizeof line, f) && line[0] != '\n')
+        if (!strcmp(line, "FORMAT=32-bit_rle_rgbe\n")) format = true;
+    assert_true(format);
+    unsigned fw, fh;
+    assert_int_equal(fscanf(f, "-Y %u +X %u", &fh, &fw), 2);
+    assert_true(fw == w && fh == h);
+    assert_int_equal(fgetc(f), '\n');
+    unsigned char px[5 * 3 * 4];
+    assert_int_equal(fread(px, 1, sizeof px, f), sizeof px);
+    assert_int_equal(fgetc(f), EOF);
+    fclose(f);
+    for (uint32_t p = 0; p < w * h; p++) {
+        const unsigned char *q = px + 4 * p;
+        float m = 0.0f;
+        for (int k = 0; k < 3; k++) {
+            float v = img[3 * p + k];
+            m = v > m && v < 1e38f ? v : m;
+        }
+        if (p == 2) m = 1e38f;   /* the infinity, written as 1e38 */
+        for (int k = 0; k < 3; k++) {
+            float v = img[3 * p + k];
+            float want = !(v > 0.0f) ? 0.0f : v < 1e38f ? v : 1e38f;
+            float got = q[3] ? ldexpf((float)q[k] + 0.5f, q[3] - 136) : 0.0f;
+            if (want == 0.0f) {
+                /* 0 (and negatives, NaN) encode as byte 0: at most half a step of the shared exponent */
+                assert_true(q[k] == 0);
+            } else {
+                assert_true(fabsf(got - want) <= m / 256.0f);
+            }
+        }
+    }
+    /* wider images are run-length coded; only check that they are written */
+    float big[64 * 2 * 3];
+    for (int i = 0; i < 64 * 2 * 3; i++) big[i] = 0.5f;
+    assert_int_equal(kdrt_image_write(path, big, 64, 2, KDRT_IMAGE_HDR), KDRT_OK);
+}
+
 static void test_image_write(void **state)
 {
     (void)state;
@@ -1173,6 +1229,7 @@ static void test_image_write(void **state)
     assert_int_equal(fread(px, 1, 3, f), 3);
     fclose(f);
     assert_int_equal(px[0], 188);
+    test_image_write_hdr(dir);
     snprintf(path, sizeof path, "%s/a.png", dir);
     assert_int_equal(kdrt_image_write(path, img, w, h, KDRT_IMAGE_AUTO), KDRT_OK);
     f = fopen(path, "rb");

@@ -1074,13 +1074,13 @@ def render_tile(tree, camera, x0, y0, width, height, options=None, return_stats=
 
 
 _IMAGE_FORMATS = {"auto": _lib.IMAGE_AUTO, "png": _lib.IMAGE_PNG, "ppm": _lib.IMAGE_PPM,
-                  "pfm": _lib.IMAGE_PFM}
+                  "pfm": _lib.IMAGE_PFM, "hdr": _lib.IMAGE_HDR}
 
 
 def write_image(path, image, format="auto"):
     """Write an (H, W, 3) image of linear RGB (converted to float32 if needed) as PNG, PPM
-    (8-bit sRGB) or PFM (float); format "auto" picks from the extension. An (H, W) array is
-    written as grey."""
+    (8-bit sRGB), PFM (float) or HDR (Radiance RGBE, linear); format "auto" picks from the
+    extension. An (H, W) array is written as grey."""
     a = np.asarray(image)
     if a.ndim == 2:
         a = np.repeat(a[:, :, None], 3, axis=2)
