@@ -28,6 +28,7 @@
 #include "render/render.h"
 
 #include <pthread.h>
+#include <sched.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -82,6 +83,7 @@ struct kdrt_job {
     uint32_t phase;          /* the phase being worked on */
     uint32_t next_piece;     /* atomic */
     int barrier_count;
+    bool barrier_poll;       /* threads <= online CPUs: poll at barriers before sleeping */
     uint64_t barrier_generation;
     bool barrier_stop;
 
@@ -217,14 +219,18 @@ static void serial_step(kdrt_job *job)
 }
 
 /* How long a thread that reached a barrier first polls for the others before it sleeps on
- * barrier_cv: 2 ms (the clock is read every 256 polls of a pause each, about 10 us). Phases end
- * close together (the cost buffer balances them), but the last thread to arrive then runs the
- * serial step, and on a virtual machine a thread woken from a condition variable can take a
- * millisecond or more to run again, which the level it wakes for then waits: with a 50 us poll,
- * bench joblev showed whole levels (spacing 32, 8, 4 on bunny, 2 threads) traced by one thread
- * while the other was still waking, and the final level starting 7 ms late on one thread.
- * libgomp's barriers spin for the same reason (GOMP_SPINCOUNT); a job's waste is at most 2 ms
- * of one thread per level. */
+ * barrier_cv: 2 ms, reading the clock and yielding the CPU every 256 polls of a pause each
+ * (about 5 us). Phases end close together (the cost buffer balances them), but the last thread
+ * to arrive then runs the serial step, and on a virtual machine a thread woken from a condition
+ * variable can take a millisecond or more to run again, which the level it wakes for then
+ * waits: with a 50 us poll, bench joblev showed whole levels (spacing 32, 8, 4 on bunny, 2
+ * threads) traced by one thread while the other was still waking, and the final level starting
+ * 7 ms late on one thread. libgomp's barriers spin for the same reason (GOMP_SPINCOUNT). The
+ * cost is up to 2 ms of each waiting thread per barrier (a frame has about 11). A job with more
+ * threads than online CPUs does not poll at all: its waiting threads would take the CPU from
+ * the threads they wait for (a review measured a 4-thread job on 2 CPUs at 70 ms a frame
+ * instead of 8 with an unconditional poll). The yield does the same for CPUs busy with other
+ * processes. */
 #define BARRIER_POLL_SECONDS 2e-3
 #define BARRIER_POLLS_PER_CLOCK 256
 
@@ -250,10 +256,13 @@ static bool barrier(kdrt_job *job)
     } else {
         pthread_mutex_unlock(&job->mu);
         double until = kdrt__now() + BARRIER_POLL_SECONDS;
-        for (int i = 1;; i++) {
+        for (int i = 1; job->barrier_poll; i++) {
             if (__atomic_load_n(&job->barrier_generation, __ATOMIC_ACQUIRE) != gen) break;
             cpu_relax();
-            if (i % BARRIER_POLLS_PER_CLOCK == 0 && kdrt__now() > until) break;
+            if (i % BARRIER_POLLS_PER_CLOCK == 0) {
+                if (kdrt__now() > until) break;
+                sched_yield();
+            }
         }
         pthread_mutex_lock(&job->mu);
         while (gen == job->barrier_generation) pthread_cond_wait(&job->barrier_cv, &job->mu);
@@ -488,6 +497,7 @@ kdrt_status kdrt_job_start(kdrt_tree *tree, const kdrt_camera *camera, const kdr
     kdrt_job *job = calloc(1, sizeof *job);
     if (!job) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "kdrt_job_start: out of memory");
     job->thread_count = kdrt__resolve_threads(options->render.threads);
+    job->barrier_poll = job->thread_count <= kdrt__resolve_threads(0);
     job->workers = kdrt__aligned_alloc((size_t)job->thread_count * sizeof *job->workers);
     if (!job->workers) {
         free(job);

@@ -227,19 +227,22 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
     f->row_n = 0;
     switch (p->kind) {
     case KDRT__PHASE_TRACE: {
-        /* Items in image order: bands of four grid rows top to bottom, in each band segments of
-         * KDRT__ITEM_COLS grid columns left to right. trace_item takes a segment's 4 x 4 blocks
-         * of grid points one packet each, like kdrt_render()'s 4 x 4 pixel blocks: a piece (a
-         * run of items) stays in a compact image region, and its packets are compact. At
+        /* Items in tile order: bands of 16 grid rows top to bottom, in each band tiles of 16 x
+         * 16 grid points left to right, in each tile its four items of four grid rows top to
+         * bottom (an item: 4 grid rows by KDRT__ITEM_COLS = 16 grid columns). trace_item takes an
+         * item's 4 x 4 blocks of grid points one packet each, like kdrt_render()'s 4 x 4 pixel
+         * blocks: a piece (a run of items) stays in a compact image region, and its packets are
+         * compact. At
          * spacing 1 the blocks are kdrt_render()'s own; rows or two-row strips as items made the
          * job's packets span 16 x 1 or 11 x 2 pixels, and its per-pixel cost 1.2 times
          * kdrt_render()'s (bench_progressive). */
         uint32_t s = p->spacing;
         f->gx_n = grid_list(w, s, f->gx);
         f->gy_n = grid_list(h, s, f->gy);
-        for (uint32_t band = 0; band < f->gy_n; band += KDRT__ITEM_COLS)
+        const uint32_t tile = KDRT__ITEM_COLS;   /* square tiles of grid points */
+        for (uint32_t band = 0; band < f->gy_n; band += tile)
             for (uint32_t ca = 0; ca < f->gx_n; ca += KDRT__ITEM_COLS)
-                for (uint32_t r0 = band; r0 < f->gy_n && r0 < band + KDRT__ITEM_COLS; r0 += KDRT__BLOCK)
+                for (uint32_t r0 = band; r0 < f->gy_n && r0 < band + tile; r0 += KDRT__BLOCK)
                     plan_trace_item(f, p, r0, ca);
         break;
     }

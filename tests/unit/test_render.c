@@ -223,6 +223,146 @@ static void test_phong_plane(void **state)
     }
 }
 
+/* A spot light over the plane: inside its cone every pixel is the Phong value times
+ * cos(angle to the axis)^exponent, outside it only the ambient term, and only points inside the
+ * cone send shadow rays; with an occluder under the light, the points in its shadow get the
+ * ambient term only. */
+static void test_spot_plane(void **state)
+{
+    (void)state;
+    const float lp[3] = {0.3f, 2.0f, -0.2f}, att[3] = {1, 0, 0.1f}, axis[3] = {0.2f, -1.0f, 0.1f};
+    const float cone = 0.75f, expo = 3.0f, intensity = 2.0f, shin = 20.0f;
+    const uint32_t w = 48, h = 36;
+    for (int occluded = 0; occluded < 2; occluded++) {
+        kdrt_scene *s = new_scene();
+        kdrt_material m;
+        kdrt_material_init(&m);
+        memcpy(m.diffuse, KD, sizeof KD);
+        memcpy(m.specular, KS, sizeof KS);
+        m.shininess = shin;
+        add_rect(s, 1, 0.0f, -100, 100, -100, 100, 1, add_material(s, &m));
+        /* the occluder: a square at y = 1 below the light, x in [0.15, 0.55], z in [-0.4, 0] */
+        if (occluded) add_rect(s, 1, 1.0f, -0.4f, 0.0f, 0.15f, 0.55f, 1, KDRT_INVALID_ID);   /* z, then x */
+        kdrt_light l;
+        kdrt_light_init(&l);
+        l.type = KDRT_LIGHT_SPOT;
+        memcpy(l.position, lp, 12);
+        memcpy(l.direction, axis, 12);
+        memcpy(l.color, LCOL, 12);
+        memcpy(l.attenuation, att, 12);
+        l.intensity = intensity;
+        l.cone_angle = cone;
+        l.spot_exponent = expo;
+        assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+        kdrt_tree *t = build(s);
+        kdrt_camera *c = camera(0, 3, 3, 0, 0, 0, 60, w, h);
+        kdrt_render_options o;
+        kdrt_render_options_init(&o);
+        o.max_depth = 0;
+        kdrt_render_stats st;
+        float *img = render(t, c, &o, &st);
+        double a[3] = {axis[0], axis[1], axis[2]};
+        normalize3(a);
+        uint32_t inside = 0, outside = 0, shadowed = 0;
+        for (uint32_t j = 0; j < h; j++)
+            for (uint32_t i = 0; i < w; i++) {
+                double o3[3], d[3], p[3], lit[3], amb[3], tl[3];
+                pixel_ray(c, i, j, o3, d);
+                double tt = -o3[1] / d[1];
+                for (int k = 0; k < 3; k++) p[k] = o3[k] + tt * d[k];
+                for (int k = 0; k < 3; k++) tl[k] = p[k] - lp[k];
+                normalize3(tl);
+                double cs = dot3(tl, a);   /* cos of the angle between the axis and light -> p */
+                if (fabs(cs - cos(cone)) < 1e-4) continue;   /* on the cone's edge: either */
+                bool in = cs > cos(cone);
+                /* the occluder's shadow on the plane: the ray p -> light crosses y = 1 inside it */
+                double u = (1.0 - p[1]) / (lp[1] - p[1]);
+                double qx = p[0] + u * (lp[0] - p[0]), qz = p[2] + u * (lp[2] - p[2]);
+                bool shade = occluded && qx > 0.15 && qx < 0.55 && qz > -0.4 && qz < 0.0;
+                /* skip the occluder's own pixels and the shadow's edges */
+                double uc = (1.0 - o3[1]) / d[1], cx = o3[0] + uc * d[0], cz = o3[2] + uc * d[2];
+                if (occluded && cx > 0.14 && cx < 0.56 && cz > -0.41 && cz < 0.01) continue;
+                if (occluded && (fabs(qx - 0.15) < 1e-3 || fabs(qx - 0.55) < 1e-3 || fabs(qz + 0.4) < 1e-3 ||
+                                 fabs(qz) < 1e-3))
+                    continue;
+                phong_expect(p, o3, lp, att, intensity, shin, o.ambient, true, lit);
+                phong_expect(p, o3, lp, att, intensity, shin, o.ambient, false, amb);
+                double f = in && !shade ? pow(cs, expo) : 0.0;
+                inside += in;
+                outside += !in;
+                shadowed += in && shade;
+                const float *got = img + 3 * (j * w + i);
+                for (int k = 0; k < 3; k++) {
+                    double want = amb[k] + f * (lit[k] - amb[k]);
+                    if (!near(got[k], want, 2e-4))
+                        fail_msg("spot, occluder %d, pixel (%u,%u) ch %d: got %.6f want %.6f (cos %.5f)", occluded, i,
+                                 j, k, (double)got[k], want, cs);
+                }
+            }
+        /* the cone's edge crosses the image */
+        if (!(inside > 200 && outside > 200)) fail_msg("inside %u outside %u", inside, outside);
+        if (occluded) assert_true(shadowed > 10);
+        /* shadow rays only from points inside the cone (the occluder's top is inside it too) */
+        assert_true(st.shadow_rays >= inside && st.shadow_rays < inside + 200);
+        free(img);
+        kdrt_camera_release(c);
+        kdrt_tree_release(t);
+    }
+}
+
+/* min_contribution cuts a path whose weight falls below it: between two facing mirrors of
+ * reflectivity 0.5 the n-th bounce has weight 0.5^n, so at min_contribution 0.6 no reflection
+ * ray is traced, at 0.4 one per pixel, at 0.2 two and at 0.1 three (max_depth 10 is not what
+ * stops them), and each further bounce only adds light. */
+static void test_min_contribution(void **state)
+{
+    (void)state;
+    kdrt_scene *s = new_scene();
+    kdrt_material m;
+    kdrt_material_init(&m);
+    m.illum = 3;
+    m.reflectivity = 0.5f;
+    memcpy(m.diffuse, KD, sizeof KD);
+    m.specular[0] = m.specular[1] = m.specular[2] = 1.0f;   /* untinted mirror: weight = 0.5 */
+    uint32_t mm = add_material(s, &m);
+    add_rect(s, 1, 0.0f, -10, 10, -10, 10, 1, mm);    /* floor mirror, facing up */
+    add_rect(s, 1, 2.0f, -10, 10, -10, 10, -1, mm);   /* ceiling mirror, facing down */
+    kdrt_light l;
+    kdrt_light_init(&l);
+    l.position[1] = 1.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    kdrt_tree *t = build(s);
+    kdrt_camera *c = camera(0, 1, 0, 0, 0, 0.3f, 30, 4, 4);   /* inside, looking down at a slant */
+    const float mins[] = {0.6f, 0.4f, 0.2f, 0.1f};
+    const uint64_t per_pixel[] = {0, 1, 2, 3};   /* 0.5 >= 0.4; 0.25 >= 0.2; 0.125 >= 0.1 */
+    float *base = NULL;
+    for (int k = 0; k < 4; k++) {
+        kdrt_render_options o;
+        kdrt_render_options_init(&o);
+        o.max_depth = 10;
+        o.shadows = 0;
+        o.min_contribution = mins[k];
+        kdrt_render_stats st;
+        float *img = render(t, c, &o, &st);
+        assert_int_equal(st.reflection_rays, per_pixel[k] * 16);
+        if (k == 0) {
+            base = img;
+            continue;
+        }
+        /* each further bounce adds light: the image gets brighter, never darker */
+        bool brighter = false;
+        for (int i = 0; i < 48; i++) {
+            assert_true(img[i] >= base[i] * 0.5f - 1e-6f);
+            brighter |= img[i] > base[i] * 0.5f + 1e-4f;
+        }
+        assert_true(brighter);
+        free(img);
+    }
+    free(base);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
 /* A plane without a material is shaded with the scene's default material: the same Phong
  * values as test_phong_plane once the default is set to that test's material, and a job picks
  * up a changed default at its next restart. */
@@ -1290,6 +1430,8 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_phong_plane),
+        cmocka_unit_test(test_spot_plane),
+        cmocka_unit_test(test_min_contribution),
         cmocka_unit_test(test_default_material),
         cmocka_unit_test(test_falloff_terms),
         cmocka_unit_test(test_shadow_ambient_only),
