@@ -718,6 +718,15 @@ typedef struct kdrt_render_options {
     uint32_t tile_size;          /**< tile edge in pixels, 1..1024, default 16 */
     uint32_t reserved;           /**< must be 0 */
     uint64_t seed;               /**< seeds jitter and area-light sampling, default 0 */
+    kdrt_progress_fn progress;   /**< kdrt_render / kdrt_render_tile: called on the calling thread
+                                      with the fraction of tiles done (over both passes of
+                                      adaptive AA), about every 1 %, and once with 1 when the
+                                      image is complete (that call's return value is ignored);
+                                      nonzero stops the render: the call then returns
+                                      KDRT_ERR_CANCELLED with rgb_out partly written. May be NULL
+                                      (the default). Jobs require NULL (they report through their
+                                      own callback). @since 0.1 */
+    void *progress_user;         /**< passed to progress */
 } kdrt_render_options;
 
 /** Fill o with the defaults listed above. @since 0.1 */

@@ -78,31 +78,24 @@ static void add_stats(kdrt_render_stats *sum, const kdrt_render_stats *s)
     sum->pixels_supersampled += s->pixels_supersampled;
 }
 
-/* Render one frame; with a progress bar in horizontal bands (bit-identical to one call). */
-static kdrt_status render_frame(const kdrt_tree *tree, const kdrt_camera *cam, const kdrt_render_options *o,
-                                uint32_t w, uint32_t h, float *img, cli_progress *bar, kdrt_render_stats *st)
+static int on_progress(void *user, double fraction)
 {
-    memset(st, 0, sizeof *st);
-    double t0 = cli_now();
-    kdrt_status s;
-    if (!bar->enabled) {
-        s = kdrt_render(tree, cam, o, img, st);
-    } else {
-        uint32_t band = 32;
-        s = KDRT_OK;
-        for (uint32_t y = 0; y < h && s == KDRT_OK; y += band) {
-            uint32_t bh = h - y < band ? h - y : band;
-            kdrt_render_stats bs;
-            s = kdrt_render_tile(tree, cam, o, 0, y, w, bh, img + 3 * (size_t)y * w, &bs);
-            add_stats(st, &bs);
-            cli_progress_update(bar, (double)(y + bh) / h);
-        }
-        cli_progress_done(bar);
+    cli_progress_update(user, fraction);
+    return 0;
+}
+
+/* Render one frame, with a progress bar on a terminal (the library's progress callback: the
+ * same one call, so the same rays and statistics as without a terminal). */
+static kdrt_status render_frame(const kdrt_tree *tree, const kdrt_camera *cam, const kdrt_render_options *o,
+                                float *img, cli_progress *bar, kdrt_render_stats *st)
+{
+    kdrt_render_options ro = *o;
+    if (bar->enabled) {
+        ro.progress = on_progress;
+        ro.progress_user = bar;
     }
-    st->seconds = cli_now() - t0;
-    double rays = (double)(st->primary_rays + st->supersample_rays + st->shadow_rays + st->reflection_rays +
-                           st->refraction_rays);
-    st->mrays_per_second = st->seconds > 0 ? rays / st->seconds * 1e-6 : 0;
+    kdrt_status s = kdrt_render(tree, cam, &ro, img, st);
+    if (bar->enabled) cli_progress_done(bar);
     return s;
 }
 
@@ -236,7 +229,7 @@ int main(int argc, char **argv)
         cli_progress bar;
         cli_progress_init(&bar, frames > 0 ? "frame" : "rendering", quiet || json);
         kdrt_render_stats st;
-        s = render_frame(tree, cam, &opt, (uint32_t)width, (uint32_t)height, img, &bar, &st);
+        s = render_frame(tree, cam, &opt, img, &bar, &st);
         if (s != KDRT_OK) {
             code = fail(EXIT_OTHER, "render");
             goto out;

@@ -126,6 +126,7 @@ static kdrt_status check_options(const char *fn, const kdrt_job_options *j)
     CHECK_ARG(j->pieces_per_thread >= 1 && j->pieces_per_thread <= 64,
               "%s: pieces_per_thread %u not in [1, 64]", fn, j->pieces_per_thread);
     CHECK_ARG(j->reserved == 0, "%s: reserved must be 0", fn);
+    CHECK_ARG(!j->render.progress, "%s: render.progress must be NULL (a job reports through its callback)", fn);
     return KDRT_OK;
 }
 

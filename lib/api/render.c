@@ -27,6 +27,8 @@ void kdrt_render_options_init(kdrt_render_options *o)
     o->chunk = 0;
     o->tile_size = 16;
     o->seed = 0;
+    o->progress = NULL;
+    o->progress_user = NULL;
 }
 
 kdrt_status kdrt__render_check_options(const char *fn, const kdrt_render_options *o)
@@ -119,6 +121,7 @@ static kdrt_status render(const char *fn, const kdrt_tree *tree, const kdrt_came
     kdrt__counters c;
     s = kdrt__render_region(&ctx, x0, y0, w, h, rgb_out, &c);
     kdrt__render_ctx_free(&ctx);
+    if (s == KDRT_ERR_CANCELLED) return kdrt__fail(s, "%s: cancelled by the progress callback", fn);
     if (s != KDRT_OK) return s;
     if (stats) {
         memset(stats, 0, sizeof *stats);

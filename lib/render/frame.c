@@ -124,7 +124,27 @@ static void tile_run(const pass *p, uint32_t tile, float *buf, kdrt__counters *c
                3 * sizeof(float) * tw);
 }
 
-static kdrt_status pass_run(const pass *p, int threads, padded_counters *pc)
+/* The progress callback's state for one kdrt__render_region call: tiles done over all its
+ * passes (counted by every thread), reported by thread 0 (the calling thread) about every 1 %. */
+typedef struct progress {
+    kdrt_progress_fn fn;
+    void *user;
+    uint64_t done, total;    /* done: atomic */
+    double reported;         /* thread 0 only */
+    int32_t stop;            /* atomic: the callback asked to stop */
+} progress;
+
+static void progress_tile(progress *pr)
+{
+    uint64_t done = __atomic_add_fetch(&pr->done, 1, __ATOMIC_RELAXED);
+    if (omp_get_thread_num() != 0 || done >= pr->total) return;   /* 1 is reported at the end */
+    double f = (double)done / (double)pr->total;
+    if (f < pr->reported + 0.01) return;
+    pr->reported = f;
+    if (pr->fn(pr->user, f)) __atomic_store_n(&pr->stop, 1, __ATOMIC_RELAXED);
+}
+
+static kdrt_status pass_run(const pass *p, int threads, padded_counters *pc, progress *pr)
 {
     uint32_t tiles = p->t.nx * p->t.ny;
     int failed = 0;
@@ -136,12 +156,15 @@ static kdrt_status pass_run(const pass *p, int threads, padded_counters *pc)
         if (!buf) __atomic_store_n(&failed, 1, __ATOMIC_RELAXED);
         /* OpenMP 3.0 requires a signed loop variable. */
 #pragma omp for schedule(runtime)
-        for (int64_t i = 0; i < (int64_t)tiles; i++)
-            if (buf) tile_run(p, (uint32_t)i, buf, mine);
+        for (int64_t i = 0; i < (int64_t)tiles; i++) {
+            if (!buf || (pr->fn && __atomic_load_n(&pr->stop, __ATOMIC_RELAXED))) continue;
+            tile_run(p, (uint32_t)i, buf, mine);
+            if (pr->fn) progress_tile(pr);
+        }
         kdrt__aligned_free(buf);
     }
     if (failed) return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for tile buffers");
-    return KDRT_OK;
+    return pr->stop ? KDRT_ERR_CANCELLED : KDRT_OK;
 }
 
 kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32_t y0, uint32_t w,
@@ -162,6 +185,13 @@ kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32
      * the object's half of the frame (E(2) 0.5-0.7 on bunny, showcase, dragon-1600k). */
     omp_set_schedule(omp_kind(o->schedule), o->chunk > 0 ? (int)o->chunk : 1);
 
+    progress pr = {o->progress, o->progress_user, 0, 0, 0.0, 0};
+    tiling tp = make_tiling(x0, y0, w, h, o->tile_size);
+    pr.total = (uint64_t)tp.nx * tp.ny;
+    if (o->aa_mode == KDRT_AA_ADAPTIVE) {
+        tiling tc = make_tiling(x0, y0, w + 1, h + 1, o->tile_size);
+        pr.total += (uint64_t)tc.nx * tc.ny;
+    }
     kdrt_status s;
     if (o->aa_mode == KDRT_AA_ADAPTIVE) {
         float *corners = kdrt__malloc_array(((size_t)w + 1) * ((size_t)h + 1), 3 * sizeof(float));
@@ -169,18 +199,19 @@ kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32
             s = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for %ux%u corner colours", w + 1, h + 1);
         } else {
             pass pc1 = {ctx, PASS_CORNERS, make_tiling(x0, y0, w + 1, h + 1, o->tile_size), corners, NULL};
-            s = pass_run(&pc1, threads, pc);
+            s = pass_run(&pc1, threads, pc, &pr);
             if (s == KDRT_OK) {
-                pass pc2 = {ctx, PASS_ADAPTIVE, make_tiling(x0, y0, w, h, o->tile_size), out, corners};
-                s = pass_run(&pc2, threads, pc);
+                pass pc2 = {ctx, PASS_ADAPTIVE, tp, out, corners};
+                s = pass_run(&pc2, threads, pc, &pr);
             }
             free(corners);
         }
     } else {
-        pass p = {ctx, PASS_PIXELS, make_tiling(x0, y0, w, h, o->tile_size), out, NULL};
-        s = pass_run(&p, threads, pc);
+        pass p = {ctx, PASS_PIXELS, tp, out, NULL};
+        s = pass_run(&p, threads, pc, &pr);
     }
     omp_set_schedule(old_kind, old_chunk);
+    if (s == KDRT_OK && pr.fn) pr.fn(pr.user, 1.0);
 
     memset(counters, 0, sizeof *counters);
     for (int i = 0; i < threads; i++) {

@@ -128,7 +128,9 @@ void kdrt__sample_adaptive(const kdrt__render_ctx *ctx, uint32_t px, uint32_t py
                            const float c10[3], const float c01[3], const float c11[3], float rgb[3],
                            kdrt__counters *counters);
 
-/* Render [x0, x0+w) x [y0, y0+h) into out (w*h*3 floats), tiles in parallel with OpenMP. */
+/* Render [x0, x0+w) x [y0, y0+h) into out (w*h*3 floats), tiles in parallel with OpenMP,
+ * reporting to ctx->opt.progress if set: KDRT_ERR_CANCELLED (no message set) when it asked to
+ * stop. */
 kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32_t y0, uint32_t w,
                                 uint32_t h, float *out, kdrt__counters *counters);
 

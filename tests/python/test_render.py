@@ -109,6 +109,32 @@ def test_render(sphere_tree):
     cam.close()
 
 
+def test_render_progress(sphere_tree):
+    cam = kdrt.Camera(eye=(0, 0, 4), look_at=(0, 0, 0), fov=40, width=96, height=64)
+    ref = kdrt.render(sphere_tree, cam, threads=1, tile_size=8)
+    seen = []
+    img = kdrt.render(sphere_tree, cam, threads=1, tile_size=8, progress=seen.append)
+    np.testing.assert_array_equal(img, ref)
+    assert len(seen) >= 50 and seen[-1] == 1.0 and seen == sorted(seen)
+    calls = []
+
+    def stop(f):
+        calls.append(f)
+        return len(calls) >= 2
+    with pytest.raises(kdrt.CancelledError):
+        kdrt.render(sphere_tree, cam, threads=1, tile_size=8, progress=stop)
+    assert len(calls) == 2
+
+    def boom(f):
+        raise KeyError("from the callback")
+    with pytest.raises(KeyError):
+        kdrt.render_tile(sphere_tree, cam, 0, 0, 48, 32, threads=1, tile_size=8, progress=boom)
+    tile_seen = []
+    kdrt.render_tile(sphere_tree, cam, 0, 0, 48, 32, tile_size=8, progress=tile_seen.append)
+    assert tile_seen[-1] == 1.0
+    cam.close()
+
+
 def test_render_tile_is_the_same_region(sphere_tree):
     cam = kdrt.Camera(eye=(0, 0, 4), look_at=(0, 0, 0), fov=40, width=40, height=30)
     full = kdrt.render(sphere_tree, cam, aa_mode="jitter", aa_grid=2, seed=3)

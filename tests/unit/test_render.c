@@ -8,6 +8,7 @@
 #include <cmocka.h>
 
 #include <math.h>
+#include <pthread.h>
 #include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -1386,6 +1387,76 @@ static void test_image_write(void **state)
     assert_non_null(strstr(kdrt_last_error(), "no/such/dir"));
 }
 
+/* The render progress callback: on the calling thread, fractions rising to 1 (the last call),
+ * the same image and rays as without it; a nonzero return stops the render with
+ * KDRT_ERR_CANCELLED; jobs refuse it. */
+typedef struct progress_log {
+    pthread_t caller;
+    int calls, wrong_thread, stop_after;
+    double last;
+    bool rising;
+} progress_log;
+
+static int log_progress(void *user, double f)
+{
+    progress_log *l = user;
+    l->wrong_thread += !pthread_equal(pthread_self(), l->caller);
+    l->rising &= f > l->last && f <= 1.0;
+    l->last = f;
+    l->calls++;
+    return l->stop_after > 0 && l->calls >= l->stop_after;
+}
+
+static void test_render_progress(void **state)
+{
+    (void)state;
+    kdrt_tree *t = edge_scene();
+    kdrt_camera *c = camera(0, 1, 3, 0, 0, 0, 50, 160, 120);
+    const int aa[2] = {KDRT_AA_OFF, KDRT_AA_ADAPTIVE};
+    for (int a = 0; a < 2; a++)
+        for (int threads = 1; threads <= 3; threads += 2) {
+            kdrt_render_options o;
+            kdrt_render_options_init(&o);
+            o.aa_mode = aa[a];
+            o.threads = threads;
+            o.tile_size = 8;   /* 300 tiles (and 336 corner tiles): many reports */
+            kdrt_render_stats st0, st1;
+            float *ref = render(t, c, &o, &st0);
+            progress_log l = {pthread_self(), 0, 0, 0, 0.0, true};
+            o.progress = log_progress;
+            o.progress_user = &l;
+            float *img = render(t, c, &o, &st1);
+            assert_memory_equal(img, ref, 160 * 120 * 3 * sizeof(float));
+            assert_true(st0.primary_rays == st1.primary_rays && st0.shadow_rays == st1.shadow_rays &&
+                        st0.supersample_rays == st1.supersample_rays);
+            assert_int_equal(l.wrong_thread, 0);
+            assert_true(l.rising && l.last == 1.0);
+            assert_true(l.calls >= 1 && l.calls <= 101);
+            if (threads == 1) {
+                /* thread 0 does every tile: a report about every 1 % */
+                assert_true(l.calls >= 50);
+                /* cancel at the third report (with more threads, thread 0 might report less
+                 * than three times on a loaded machine) */
+                progress_log k = {pthread_self(), 0, 0, 3, 0.0, true};
+                o.progress_user = &k;
+                kdrt_render_stats st2;
+                assert_int_equal(kdrt_render(t, c, &o, img, &st2), KDRT_ERR_CANCELLED);
+                assert_non_null(strstr(kdrt_last_error(), "progress"));
+                assert_int_equal(k.calls, 3);
+            }
+            free(img);
+            free(ref);
+        }
+    kdrt_job_options jo;
+    kdrt_job_options_init(&jo);
+    jo.render.progress = log_progress;
+    kdrt_job *job = NULL;
+    assert_int_equal(kdrt_job_start(t, c, &jo, NULL, NULL, &job), KDRT_ERR_INVALID_ARGUMENT);
+    assert_null(job);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
 static void test_options_and_errors(void **state)
 {
     (void)state;
@@ -1393,7 +1464,7 @@ static void test_options_and_errors(void **state)
     kdrt_render_options_init(&o);
     assert_int_equal(o.aa_max_depth, 2);
     assert_true(o.aa_threshold == 0.1f);
-    assert_int_equal(sizeof(kdrt_render_options), 88);
+    assert_int_equal(sizeof(kdrt_render_options), 104);
     assert_int_equal(sizeof(kdrt_render_stats), 64);
     kdrt_tree *t = edge_scene();
     kdrt_camera *c = camera(0, 1, 3, 0, 0, 0, 50, 4, 4);
@@ -1448,6 +1519,7 @@ int main(void)
         cmocka_unit_test(test_golden_bunny),
         cmocka_unit_test(test_golden_cornell_water),
         cmocka_unit_test(test_image_write),
+        cmocka_unit_test(test_render_progress),
         cmocka_unit_test(test_options_and_errors),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

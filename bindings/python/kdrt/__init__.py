@@ -1046,30 +1046,50 @@ def _render_args(tree, camera, options, fields):
     return options
 
 
-def render(tree, camera, options=None, return_stats=False, **fields):
+def _with_progress(options, progress, call):
+    """Run call(options) with progress(fraction) as the render's progress callback (on this
+    thread; returning True cancels: CancelledError); an exception in it is re-raised here."""
+    if progress is None:
+        return _check(call(options))
+    guard = _CallbackGuard()
+
+    def on_progress(user, fraction):
+        return guard.call(progress, fraction)
+    o = type(options).from_buffer_copy(options)
+    o.progress = _lib.progress_fn(on_progress)   # referenced by o until the call returns
+    status = call(o)
+    guard.reraise()
+    return _check(status)
+
+
+def render(tree, camera, options=None, return_stats=False, progress=None, **fields):
     """Render camera's image of tree's scene: an (height, width, 3) float32 array of linear RGB.
     Keyword fields (max_depth, shadows, aa_mode="adaptive", threads, seed, ...) or an options
-    RenderOptions. With return_stats=True returns (image, RenderStats)."""
+    RenderOptions. With return_stats=True returns (image, RenderStats). progress(fraction), if
+    given, is called on this thread about every 1 % and with 1.0 at the end; returning True
+    stops the render (CancelledError)."""
     options = _render_args(tree, camera, options, fields)
     _, w, h = camera.lens
     image = np.empty((h, w, 3), np.float32)
     stats = RenderStats()
-    _check(_C.kdrt_render(tree._h, camera._h, ctypes.byref(options), image.ctypes.data,
-                          ctypes.byref(stats)))
+    _with_progress(options, progress, lambda o: _C.kdrt_render(
+        tree._h, camera._h, ctypes.byref(o), image.ctypes.data, ctypes.byref(stats)))
     return (image, stats) if return_stats else image
 
 
 def render_tile(tree, camera, x0, y0, width, height, options=None, return_stats=False,
-                **fields):
+                progress=None, **fields):
     """Render the sub-rectangle [x0, x0+width) x [y0, y0+height) of camera's image: an
-    (height, width, 3) float32 array bit-identical to that region of render()."""
+    (height, width, 3) float32 array bit-identical to that region of render(). progress as in
+    render()."""
     options = _render_args(tree, camera, options, fields)
     if width <= 0 or height <= 0:
         raise ValueError("tile width and height must be positive")
     image = np.empty((int(height), int(width), 3), np.float32)
     stats = RenderStats()
-    _check(_C.kdrt_render_tile(tree._h, camera._h, ctypes.byref(options), int(x0), int(y0),
-                               int(width), int(height), image.ctypes.data, ctypes.byref(stats)))
+    _with_progress(options, progress, lambda o: _C.kdrt_render_tile(
+        tree._h, camera._h, ctypes.byref(o), int(x0), int(y0), int(width), int(height),
+        image.ctypes.data, ctypes.byref(stats)))
     return (image, stats) if return_stats else image
 
 

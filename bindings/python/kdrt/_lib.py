@@ -258,6 +258,8 @@ class kdrt_render_options(_Struct):
         ("tile_size", c_uint32),
         ("reserved", c_uint32),
         ("seed", c_uint64),
+        ("progress", progress_fn),
+        ("progress_user", c_void_p),
     ]
 
 
@@ -340,9 +342,9 @@ STRUCT_SIZES = {
     "kdrt_ray": 32,
     "kdrt_hit": 16,
     "kdrt_ray_batch": 48,
-    "kdrt_render_options": 88,
+    "kdrt_render_options": 104,
     "kdrt_render_stats": 64,
-    "kdrt_job_options": 88 + 16,
+    "kdrt_job_options": 104 + 16,
     "kdrt_job_progress": 64,
     "kdrt_job_level": 48,
     "kdrt_job_stats": 24 + 64 + 16 * 48,
