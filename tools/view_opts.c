@@ -150,7 +150,10 @@ static bool parse_aa(const char *v, bool full, kdrt_render_options *ro)
     if (!strcmp(v, "off")) ro->aa_mode = KDRT_AA_OFF;
     else if (!strcmp(v, "adaptive")) ro->aa_mode = KDRT_AA_ADAPTIVE;
     else if (full && !strcmp(v, "jitter")) ro->aa_mode = KDRT_AA_JITTER;
-    else if (full && cli_parse_long(v, 1, 64, &n)) {
+    else if (full && !strncmp(v, "jitter:", 7) && cli_parse_long(v + 7, 1, 64, &n)) {
+        ro->aa_mode = KDRT_AA_JITTER;
+        ro->aa_grid = (uint32_t)n;
+    } else if (full && cli_parse_long(v, 1, 64, &n)) {
         ro->aa_mode = n == 1 ? KDRT_AA_OFF : KDRT_AA_UNIFORM;
         ro->aa_grid = (uint32_t)n;
     } else return false;
@@ -196,7 +199,8 @@ int view_opts_parse(view_opts *o, kdrt_render_options *ro, unsigned groups, int 
         {VO_SIZE, "--size"}, {VO_CAMERA, "--eye"}, {VO_CAMERA, "--look-at"}, {VO_CAMERA, "--up"},
         {VO_CAMERA, "--fov"}, {VO_CAMERA, "--view"}, {VO_CAMERA, "--orbit"}, {VO_LIGHTS, "--light"},
         {VO_LIGHTS, "--attenuation"}, {VO_LIGHTS, "--area-samples"}, {VO_MATERIALS, "--material"},
-        {VO_SHADING, "--max-depth"}, {VO_SHADING, "--ambient"}, {VO_SHADING, "--background"},
+        {VO_SHADING, "--max-depth"}, {VO_SHADING, "--min-contribution"}, {VO_SHADING, "--ambient"},
+        {VO_SHADING, "--background"},
         {VO_SHADING, "--threads"}, {VO_AA | VO_AA_BASIC, "--aa"}, {VO_AA, "--aa-threshold"},
         {VO_AA, "--aa-depth"}, {VO_SCHEDULE, "--schedule"}, {VO_TILES, "--tile"}, {VO_TILES, "--seed"},
     };
@@ -246,6 +250,8 @@ int view_opts_parse(view_opts *o, kdrt_render_options *ro, unsigned groups, int 
         o->materials[o->nmaterials++] = v;
     } else if (!strcmp(name, "--max-depth")) {
         ok = parse_u32(v, 0, 64, &ro->max_depth);
+    } else if (!strcmp(name, "--min-contribution")) {
+        ok = cli_parse_float(v, 0, 1e6f, &ro->min_contribution);
     } else if (!strcmp(name, "--ambient")) {
         ok = cli_parse_floats(v, ro->ambient, 3);
     } else if (!strcmp(name, "--background")) {
@@ -365,14 +371,17 @@ void view_opts_usage(FILE *f, unsigned group, const view_opts *o)
               "                           material, 'default' the one of triangles without one\n"
               "                           e.g. --material '*:kd=0.7,0.7,0.7:reflect=0.3'\n", f);
     if (group & VO_AA)
-        fputs("  --aa off|adaptive|jitter|N   anti-aliasing: none (default), adaptive supersampling,\n"
-              "                           jittered 4x4, or uniform NxN stratified\n"
+        fputs("  --aa off|adaptive|jitter[:N]|N   anti-aliasing: none (default), adaptive\n"
+              "                           supersampling, jittered NxN (default 4x4), or uniform\n"
+              "                           NxN stratified\n"
               "  --aa-threshold X         adaptive: colour difference that splits (default 0.1)\n"
               "  --aa-depth N             adaptive: maximum subdivision depth (default 2)\n", f);
     else if (group & VO_AA_BASIC)
         fputs("  --aa off|adaptive        adaptive supersampling of each finished frame (default off)\n", f);
     if (group & VO_SHADING)
         fputs("  --max-depth N            reflection/refraction recursion depth (default 5)\n"
+              "  --min-contribution X     stop a reflection/refraction path whose weight falls\n"
+              "                           below X (default 1/256 = 0.0039)\n"
               "  --no-shadows             do not trace shadow rays\n"
               "  --ambient R,G,B          ambient light (default 0.1,0.1,0.1)\n"
               "  --background R,G,B       colour of rays that leave the scene (default 0,0,0)\n"

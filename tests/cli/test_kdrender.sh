@@ -87,6 +87,11 @@ expect 0 "view fit with orbit" -- "$kdrender" "$scene" -o "$tmp/f.png" $small --
 expect 0 "--json" -- "$kdrender" "$scene" -o "$tmp/j.png" $small --json
 grep_in "$tmp/out" '"mrays_per_second"' "--json has Mrays/s"
 grep_in "$tmp/out" '"shadow"' "--json has rays per kind"
+expect 0 "--aa jitter:2" -- "$kdrender" "$scene" -o "$tmp/j2.png" $small --aa jitter:2 --json
+grep_in "$tmp/out" '"supersample": 1152,' "jitter:2 traces 3 more camera rays per pixel (24x16x3)"
+expect 0 "--min-contribution" -- "$kdrender" "$scene" -o "$tmp/mc.png" $small --min-contribution 2 --json
+grep_in "$tmp/out" '"reflection": 0, "refraction": 0,' "--min-contribution 2 cuts every secondary ray"
+expect 1 "--aa jitter:0" -- "$kdrender" "$scene" -o "$tmp/bad.png" $small --aa jitter:0
 expect 0 "--stats" -- "$kdrender" "$scene" -o "$tmp/s.png" --size 24x16 --area-samples 1 --stats
 grep_in "$tmp/out" "Mrays/s" "--stats prints Mrays/s"
 expect 0 "--frames 3" -- "$kdrender" "$scene" -o "$tmp/anim.png" $small --frames 3
