@@ -36,6 +36,9 @@ static void usage(FILE *f, const view_opts *d)
     view_opts_usage(f, VO_CAMERA, d);
     fputs("  --frames N               render N frames orbiting 360/N degrees each around the\n"
           "                           look-at point, written as NAME_0001.EXT, NAME_0002.EXT, ...\n"
+          "  --camera-path FILE       render one frame per line of FILE, 'EX,EY,EZ LX,LY,LZ [FOV]'\n"
+          "                           (eye, look-at, vertical fov in degrees; '#' starts a comment\n"
+          "                           line), written as NAME_0001.EXT, ... (up as --up)\n"
           "lights (repeatable; the scene's own lights are kept; with no lights at all the scene's\n"
           "emissive triangles are area lights, else a headlight above the eye is used):\n", f);
     view_opts_usage(f, VO_LIGHTS, d);
@@ -56,6 +59,85 @@ static void usage(FILE *f, const view_opts *d)
 static int fail(int code, const char *what)
 {
     fprintf(stderr, "kdrender: %s%s%s\n", what ? what : "", what ? ": " : "", kdrt_last_error());
+    return code;
+}
+
+/* One frame of a --camera-path file; fov 0 keeps the camera's. */
+typedef struct path_key {
+    float eye[3], look[3], fov;
+    int line;
+} path_key;
+
+/* Read a --camera-path file into *keys (malloc'd, *n of them). Returns 0, or an exit code after
+ * printing FILE:LINE and what is wrong. */
+static int read_camera_path(const char *file, path_key **keys, int *n)
+{
+    FILE *f = fopen(file, "r");
+    if (!f) {
+        fprintf(stderr, "kdrender: %s: %s\n", file, strerror(errno));
+        return EXIT_INPUT;
+    }
+    char line[1024];
+    int cap = 0, lineno = 0, code = 0;
+    *keys = NULL;
+    *n = 0;
+    while (fgets(line, sizeof line, f)) {
+        lineno++;
+        if (!strchr(line, '\n') && !feof(f)) {
+            fprintf(stderr, "kdrender: %s:%d: line longer than %d bytes\n", file, lineno, (int)sizeof line - 2);
+            code = EXIT_INPUT;
+            break;
+        }
+        char *tok[4], *save = NULL;
+        int nt = 0;
+        for (char *t = strtok_r(line, " \t\r\n", &save); t; t = strtok_r(NULL, " \t\r\n", &save)) {
+            if (nt == 0 && t[0] == '#') break;
+            if (nt == 4) {
+                nt = 5;
+                break;
+            }
+            tok[nt++] = t;
+        }
+        if (nt == 0) continue;
+        path_key k = {{0, 0, 0}, {0, 0, 0}, 0.0f, lineno};
+        if (nt < 2 || nt > 3 || !cli_parse_floats(tok[0], k.eye, 3) || !cli_parse_floats(tok[1], k.look, 3) ||
+            (nt == 3 && !cli_parse_float(tok[2], 0.01f, 179.99f, &k.fov))) {
+            fprintf(stderr, "kdrender: %s:%d: expected 'EX,EY,EZ LX,LY,LZ [FOV]' (FOV in (0, 180))\n", file,
+                    lineno);
+            code = EXIT_INPUT;
+            break;
+        }
+        if (*n == 100000) {
+            fprintf(stderr, "kdrender: %s:%d: more than 100000 frames\n", file, lineno);
+            code = EXIT_INPUT;
+            break;
+        }
+        if (*n == cap) {
+            cap = cap ? 2 * cap : 64;
+            path_key *p = realloc(*keys, (size_t)cap * sizeof *p);
+            if (!p) {
+                fprintf(stderr, "kdrender: out of memory reading %s\n", file);
+                code = EXIT_OTHER;
+                break;
+            }
+            *keys = p;
+        }
+        (*keys)[(*n)++] = k;
+    }
+    if (!code && ferror(f)) {
+        fprintf(stderr, "kdrender: %s: read error\n", file);
+        code = EXIT_INPUT;
+    }
+    if (!code && *n == 0) {
+        fprintf(stderr, "kdrender: %s: no frames (one 'EX,EY,EZ LX,LY,LZ [FOV]' per line)\n", file);
+        code = EXIT_INPUT;
+    }
+    fclose(f);
+    if (code) {
+        free(*keys);
+        *keys = NULL;
+        *n = 0;
+    }
     return code;
 }
 
@@ -131,6 +213,9 @@ int main(int argc, char **argv)
     const char *input = NULL, *output = NULL;
     bool quiet = false, json = false, stats = false;
     long frames = 0;
+    const char *path_file = NULL;
+    path_key *keys = NULL;
+    int nkeys = 0;
     view_opts vo;
     view_opts_init(&vo, "kdrender", 640, 480, 65536);
     kdrt_render_options opt;
@@ -160,6 +245,9 @@ int main(int argc, char **argv)
         } else if ((r = cli_option_value(argc, argv, &i, "--frames", &v)) != 0) {
             if (r < 0) goto missing;
             if (!cli_parse_long(v, 1, 100000, &frames)) goto bad;
+        } else if ((r = cli_option_value(argc, argv, &i, "--camera-path", &v)) != 0) {
+            if (r < 0) goto missing;
+            path_file = v;
         } else if (!cli_input_argument(stderr, "kdrender", a, &input)) {
             return EXIT_USAGE;
         }
@@ -178,6 +266,11 @@ int main(int argc, char **argv)
         fprintf(stderr, "kdrender: no output image (-o OUTPUT.png)\n");
         return EXIT_USAGE;
     }
+    if (path_file && frames > 0) {
+        fprintf(stderr, "kdrender: give either --frames or --camera-path\n");
+        return EXIT_USAGE;
+    }
+
     if (!cli_ends_with(output, ".png") && !cli_ends_with(output, ".ppm") && !cli_ends_with(output, ".pfm") &&
         !cli_ends_with(output, ".hdr")) {
         fprintf(stderr, "kdrender: output '%s' must end in .png, .ppm, .pfm or .hdr\n", output);
@@ -210,6 +303,24 @@ int main(int argc, char **argv)
     float *img = NULL;
     if ((code = view_opts_apply_scene(&vo, scene, stderr)) != 0) goto out;
     if ((code = view_opts_camera(&vo, scene, input, &cam, stderr)) != 0) goto out;
+    if (path_file) {
+        if ((code = read_camera_path(path_file, &keys, &nkeys)) != 0) goto out;
+        frames = nkeys;
+        /* every frame's camera is checked before the first image is written */
+        float e[3], l[3], up[3], fov;
+        kdrt_camera_get_view(cam, e, l, up);
+        kdrt_camera_get_lens(cam, &fov, NULL, NULL);
+        for (int k = 0; k < nkeys; k++) {
+            kdrt_camera *probe = NULL;
+            if (kdrt_camera_create(keys[k].eye, keys[k].look, up, keys[k].fov > 0 ? keys[k].fov : fov,
+                                   (uint32_t)width, (uint32_t)height, &probe) != KDRT_OK) {
+                fprintf(stderr, "kdrender: %s:%d: %s\n", path_file, keys[k].line, kdrt_last_error());
+                code = EXIT_INPUT;
+                goto out;
+            }
+            kdrt_camera_release(probe);
+        }
+    }
 
     img = malloc((size_t)width * (size_t)height * 3 * sizeof(float));
     if (!img) {
@@ -222,7 +333,17 @@ int main(int argc, char **argv)
     memset(&total, 0, sizeof total);
     double render_seconds = 0;
     for (int f = 0; f < nframes; f++) {
-        if (f > 0 && kdrt_camera_orbit(cam, NULL, KDRT_DIRECTION_RIGHT, 360.0f / (float)nframes) != KDRT_OK) {
+        if (keys) {
+            float e[3], l[3], up[3];
+            kdrt_camera_get_view(cam, e, l, up);
+            if (kdrt_camera_set_view(cam, keys[f].eye, keys[f].look, up) != KDRT_OK ||
+                (keys[f].fov > 0 && kdrt_camera_set_fov(cam, keys[f].fov) != KDRT_OK)) {
+                fprintf(stderr, "kdrender: %s:%d: %s\n", path_file, keys[f].line, kdrt_last_error());
+                code = EXIT_INPUT;
+                goto out;
+            }
+        } else if (f > 0 &&
+                   kdrt_camera_orbit(cam, NULL, KDRT_DIRECTION_RIGHT, 360.0f / (float)nframes) != KDRT_OK) {
             code = fail(EXIT_OTHER, "camera path");
             goto out;
         }
@@ -278,6 +399,7 @@ int main(int argc, char **argv)
     }
 out:
     free(img);
+    free(keys);
     kdrt_camera_release(cam);
     kdrt_tree_release(tree);
     return code;

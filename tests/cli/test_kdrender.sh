@@ -97,6 +97,21 @@ grep_in "$tmp/out" "Mrays/s" "--stats prints Mrays/s"
 expect 0 "--frames 3" -- "$kdrender" "$scene" -o "$tmp/anim.png" $small --frames 3
 check '[ -f "$tmp/anim_0001.png" ] && [ -f "$tmp/anim_0002.png" ] && [ -f "$tmp/anim_0003.png" ]' "numbered frames"
 check '! cmp -s "$tmp/anim_0001.png" "$tmp/anim_0002.png"' "frames differ along the path"
+# --camera-path: one frame per line; the first frame equals a render with the same --eye/--look-at
+printf '# eye look-at [fov]\n0,1.2,4 0,0.5,0\n\n1.5,1,3.5 0,0.5,0 30\n' > "$tmp/path.txt"
+expect 0 "--camera-path" -- "$kdrender" "$scene" -o "$tmp/cp.ppm" $small --camera-path "$tmp/path.txt"
+check '[ -f "$tmp/cp_0001.ppm" ] && [ -f "$tmp/cp_0002.ppm" ] && [ ! -e "$tmp/cp_0003.ppm" ]' "one frame per path line"
+expect 0 "--eye/--look-at of the first path line" -- "$kdrender" "$scene" -o "$tmp/cp1.ppm" $small --eye 0,1.2,4 --look-at 0,0.5,0
+check 'cmp -s "$tmp/cp_0001.ppm" "$tmp/cp1.ppm"' "path frame 1 is that camera"
+check '! cmp -s "$tmp/cp_0001.ppm" "$tmp/cp_0002.ppm"' "path frames differ"
+printf '0,1,4 0,0.5,0\n0,1,4 0,1,4\n' > "$tmp/badpath.txt"
+expect 2 "--camera-path with eye = look-at" -- "$kdrender" "$scene" -o "$tmp/bp.ppm" $small --camera-path "$tmp/badpath.txt"
+grep_in "$tmp/err" "badpath.txt:2:" "the bad line is named"
+check '[ ! -e "$tmp/bp_0001.ppm" ]' "nothing written when a path line is bad"
+printf '0,1,4 0,0.5\n' > "$tmp/badpath2.txt"
+expect 2 "--camera-path with a short look-at" -- "$kdrender" "$scene" -o "$tmp/bp.ppm" $small --camera-path "$tmp/badpath2.txt"
+grep_in "$tmp/err" "badpath2.txt:1:" "file:line of a malformed path line"
+expect 1 "--frames with --camera-path" -- "$kdrender" "$scene" -o "$tmp/bp.ppm" $small --frames 2 --camera-path "$tmp/path.txt"
 
 if [ "$kdbuild" != none ] && [ -x "$kdbuild" ]; then
     expect 0 "kdbuild the scene" -- "$kdbuild" "$scene" -o "$tmp/s.kdtree" -q
