@@ -656,9 +656,14 @@ KDRT_API kdrt_status kdrt_camera_ray(const kdrt_camera *camera, float x, float y
  *   emissive triangles (KDRT_LIGHT_TRIANGLES, or automatically, see below): s*s samples spread
  *           over the triangles by area; a sample at distance d with cosine cos_l on the light
  *           carries emission * total_area * |cos_l| / (s^2 d^2).
- * Refraction uses Snell's law with eta = 1/ior when the ray enters the surface (dir . N_geometric
- * < 0) and ior when it leaves; under total internal reflection the transmitted share goes into
- * the mirror direction instead. Rays that leave the scene return options.background. Materials
+ * Refraction uses Snell's law with eta = n1/n2, the media tracked along the path: camera rays
+ * start outside every object (n = 1); a ray that enters a surface (dir . N_geometric < 0) goes
+ * from the current medium into the surface's material (n2 = its ior), and one that leaves it
+ * goes back to the medium it was in before entering (so water inside glass bends light by
+ * 1.33/1.5 at their boundary, not 1.33/1; a ray leaving a material it was never seen to enter,
+ * e.g. from a camera inside it, goes into the current medium). Reflected rays stay in their
+ * medium. Under total internal reflection the transmitted share goes into the mirror direction
+ * instead. Rays that leave the scene return options.background. Materials
  * with illum 0 return m.diffuse unlit. A secondary ray is traced only while the path's remaining
  * weight (the product of reflectivity/transparency factors, largest colour component) is at
  * least min_contribution and its depth is below max_depth (primary rays have depth 0).

@@ -172,6 +172,16 @@ typedef struct surface {
     const kdrt_material *m;
 } surface;
 
+/* The media a path is inside, innermost first: each refraction into a front face pushes the
+ * material, each refraction out of a back face pops it, so a ray leaving water into the glass
+ * around it bends by n_water / n_glass, not n_water / 1. Entries live in the frames of the
+ * secondary4 calls down the path; NULL is the outside (index 1). */
+typedef struct medium {
+    const kdrt_material *m;
+    float ior;
+    const struct medium *outer;
+} medium;
+
 static void surface_at(const kdrt__render_ctx *ctx, const float d[3], const kdrt_hit *hit, surface *sf)
 {
     const kdrt_scene *s = ctx->scene;
@@ -433,10 +443,11 @@ static bool shade_begin(const kdrt__render_ctx *ctx, const float dir[3], const k
 }
 
 static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
-                       const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters);
+                       const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                       kdrt__counters *counters);
 
 static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t depth, float weight,
-                  kdrt__rng *rng, float rgb[3], kdrt__counters *counters)
+                  kdrt__rng *rng, const medium *med, float rgb[3], kdrt__counters *counters)
 {
     kdrt_hit hit;
     if (!ctx->accel.intersect(ctx->accel.ctx, ray, &hit)) {
@@ -446,7 +457,7 @@ static void trace(const kdrt__render_ctx *ctx, const kdrt_ray *ray, uint32_t dep
     shading sh;
     if (!shade_begin(ctx, ray->dir, &hit, &sh, rgb)) return;
     if (sh.lit) direct_light(ctx, &sh.sf, sh.opacity, rng, rgb, counters);
-    secondary4(ctx, &sh, 1, depth, &weight, &rng, rgb, counters);   /* lane 0 only */
+    secondary4(ctx, &sh, 1, depth, &weight, &rng, &med, rgb, counters);   /* lane 0 only */
 }
 
 /* The sampling state of the camera sample at image point (x, y): a hash of the seed and the
@@ -466,22 +477,26 @@ void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb
     kdrt_ray ray;
     kdrt__camera_ray(&ctx->camera, x, y, &ray);
     kdrt__rng rng = camera_rng(ctx, x, y);
-    trace(ctx, &ray, 0, 1.0f, &rng, rgb, counters);
+    trace(ctx, &ray, 0, 1.0f, &rng, NULL, rgb, counters);
 }
 
 static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
-                   const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters);
+                   const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                   kdrt__counters *counters);
 
 /* After the direct light: the refracted and the reflected rays of the shaded lanes of a packet
  * (sh, weight, rng and rgb indexed by lane; only the lanes of `shaded` are read). Refraction
  * first, then reflection, each kind traced as one packet by trace4, and each lane's colour
  * updated in that order: a lane gets what it gets alone (trace() calls this for its one lane). */
 static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
-                       const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters)
+                       const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                       kdrt__counters *counters)
 {
     if (!shaded || depth >= ctx->opt.max_depth) return;
     kdrt_ray r[4];
     float w[4], tmp[12], tir_weight[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+    medium inner[4];          /* the media entered by this bounce's refracted rays */
+    const medium *rmed[4];    /* the medium each traced ray travels in */
     int go = 0;
     for (int i = 0; i < 4; i++) {
         if (!((shaded >> i) & 1)) continue;
@@ -491,8 +506,22 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         if (!(transparency > 0.0f)) continue;
         w[i] = weight[i] * transparency * max3(m->transmission_filter);
         if (!(w[i] >= ctx->opt.min_contribution)) continue;
-        float ior = m->ior > 0.0f ? m->ior : 1.0f;
-        float eta = sf->entering ? 1.0f / ior : ior, t[3];
+        /* n1 / n2 from the media: entering m from the current medium, or leaving m into the
+         * medium around it (the next one out when m is the innermost; when the path never
+         * entered m, e.g. a camera inside it, the current one) */
+        float ior = m->ior > 0.0f ? m->ior : 1.0f, eta, t[3];
+        const medium *cur = med[i];
+        if (sf->entering) {
+            inner[i].m = m;
+            inner[i].ior = ior;
+            inner[i].outer = cur;
+            rmed[i] = &inner[i];
+            eta = (cur ? cur->ior : 1.0f) / ior;
+        } else {
+            const medium *out = cur && cur->m == m ? cur->outer : cur;
+            rmed[i] = out;
+            eta = ior / (out ? out->ior : 1.0f);
+        }
         bool ok = refract(sh[i].d, sf->n, eta, t);
         if (ok && kdrt__v3_dot(t, sf->ng) >= 0.0f) ok = refract(sh[i].d, sf->ng, eta, t);
         if (!ok) {
@@ -504,7 +533,7 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         go |= 1 << i;
     }
     if (go) {
-        trace4(ctx, r, go, depth + 1, w, rng, tmp, counters);
+        trace4(ctx, r, go, depth + 1, w, rng, rmed, tmp, counters);
         for (int i = 0; i < 4; i++)
             if ((go >> i) & 1) {
                 const kdrt_material *m = sh[i].sf.m;
@@ -533,7 +562,7 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         go |= 1 << i;
     }
     if (go) {
-        trace4(ctx, r, go, depth + 1, w, rng, tmp, counters);
+        trace4(ctx, r, go, depth + 1, w, rng, med, tmp, counters);   /* mirrors stay in the medium */
         for (int i = 0; i < 4; i++)
             if ((go >> i) & 1)
                 for (int k = 0; k < 3; k++) rgb[3 * i + k] += mix[i][k] * tmp[3 * i + k];
@@ -550,11 +579,12 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
 static inline __attribute__((always_inline)) void trace_lanes(const kdrt__render_ctx *ctx, const int n,
                                                               const kdrt_ray *rays, int lanes, uint32_t depth,
                                                               const float *weight, kdrt__rng *const *rng,
-                                                              float *rgb, kdrt__counters *counters)
+                                                              const medium *const *med, float *rgb,
+                                                              kdrt__counters *counters)
 {
     if (!(lanes & (lanes - 1))) {
         const int i = __builtin_ctz((unsigned)lanes);
-        trace(ctx, &rays[i], depth, weight[i], rng[i], rgb + 3 * i, counters);
+        trace(ctx, &rays[i], depth, weight[i], rng[i], med[i], rgb + 3 * i, counters);
         return;
     }
     kdrt_hit hits[16];
@@ -599,13 +629,14 @@ static inline __attribute__((always_inline)) void trace_lanes(const kdrt__render
     for (int i = 0; i < n; i++)
         if ((lit >> i) & 1) emitters_light(ctx, &sh[i].sf, sh[i].opacity, rng[i], rgb + 3 * i, counters);
     for (int g = 0; g < n; g += 4)
-        secondary4(ctx, sh + g, (shaded >> g) & 15, depth, weight + g, rng + g, rgb + 3 * g, counters);
+        secondary4(ctx, sh + g, (shaded >> g) & 15, depth, weight + g, rng + g, med + g, rgb + 3 * g, counters);
 }
 
 static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
-                   const float *weight, kdrt__rng *const *rng, float *rgb, kdrt__counters *counters)
+                   const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                   kdrt__counters *counters)
 {
-    trace_lanes(ctx, 4, rays, lanes, depth, weight, rng, rgb, counters);
+    trace_lanes(ctx, 4, rays, lanes, depth, weight, rng, med, rgb, counters);
 }
 
 /* Camera rays through the n image points of the lanes set, traced by trace_lanes. */
@@ -617,15 +648,17 @@ static inline __attribute__((always_inline)) void trace_camera_lanes(const kdrt_
     kdrt__rng rng[16];
     kdrt__rng *rp[16];
     float weight[16];
+    const medium *med[16];
     for (int i = 0; i < n; i++) {
         rp[i] = &rng[i];
         weight[i] = 1.0f;
+        med[i] = NULL;   /* camera rays start outside every object */
         if ((lanes >> i) & 1) {
             kdrt__camera_ray(&ctx->camera, x[i], y[i], &rays[i]);
             rng[i] = camera_rng(ctx, x[i], y[i]);
         }
     }
-    if (lanes) trace_lanes(ctx, n, rays, lanes, 0, weight, rp, rgb, counters);
+    if (lanes) trace_lanes(ctx, n, rays, lanes, 0, weight, rp, med, rgb, counters);
 }
 
 void kdrt__trace_camera4(const kdrt__render_ctx *ctx, const float x[4], const float y[4], int lanes,

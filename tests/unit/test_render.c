@@ -697,6 +697,74 @@ static void test_refraction_slab(void **state)
     kdrt_tree_release(t);
 }
 
+/* Where a camera ray lands on the plane z = zw after the parallel interfaces z = zs[k] (front to
+ * back), bending by eta[k] = n1/n2 at each: false on total internal reflection. */
+static bool through_layers(const double o[3], const double d0[3], const double *zs, const double *eta, int layers,
+                           double zw, double *x)
+{
+    const double nz[3] = {0, 0, 1};
+    double p[3] = {o[0], o[1], o[2]}, d[3] = {d0[0], d0[1], d0[2]};
+    for (int k = 0; k < layers; k++) {
+        double a = (zs[k] - p[2]) / d[2], t[3];
+        for (int c = 0; c < 3; c++) p[c] += a * d[c];
+        p[2] = zs[k];
+        if (!snell(d, nz, eta[k], t)) return false;
+        memcpy(d, t, sizeof t);
+    }
+    *x = p[0] + (zw - p[2]) / d[2] * d[0];
+    return true;
+}
+
+/* Nested media: a glass block (ior 1.5, z in [-3, 0]) holding a water layer (ior 1.33, z in
+ * [-2.5, -0.5]), before the red (x > 0) / blue (x < 0) wall at z = -5. The rays bend by 1/1.5,
+ * 1.5/1.33, 1.33/1.5 and 1.5/1 at the four faces; taking each face by its side alone (air/glass,
+ * air/water, water/air, glass/air: no media stack) would bend them less in the water and move
+ * the edge by pixels. */
+static void test_nested_media(void **state)
+{
+    (void)state;
+    kdrt_scene *s = new_scene();
+    kdrt_material g = glass(1.5f), wtr = glass(1.33f);
+    uint32_t gm = add_material(s, &g), wm = add_material(s, &wtr);
+    uint32_t red = flat_material(s, 1, 0, 0), blue = flat_material(s, 0, 0, 1);
+    add_rect(s, 2, 0.0f, -50, 50, -50, 50, 1, gm);      /* glass front, outward +z */
+    add_rect(s, 2, -0.5f, -50, 50, -50, 50, 1, wm);     /* water front, outward +z */
+    add_rect(s, 2, -2.5f, -50, 50, -50, 50, -1, wm);    /* water back, outward -z */
+    add_rect(s, 2, -3.0f, -50, 50, -50, 50, -1, gm);    /* glass back, outward -z */
+    add_rect(s, 2, -5.0f, 0, 50, -50, 50, 1, red);
+    add_rect(s, 2, -5.0f, -50, 0, -50, 50, 1, blue);
+    kdrt_tree *t = build(s);
+    kdrt_camera *c = camera(-3.5f, 0.3f, 2.0f, 0.5f, 0, -5.0f, 40, 64, 32);
+    kdrt_render_options o;
+    kdrt_render_options_init(&o);
+    kdrt_render_stats st;
+    float *img = render(t, c, &o, &st);
+    assert_int_equal(st.refraction_rays, 4 * 64 * 32);
+    const double zs[4] = {0, -0.5, -2.5, -3.0};
+    const double stacked[4] = {1 / 1.5, 1.5 / 1.33, 1.33 / 1.5, 1.5};   /* with the media stack */
+    const double by_side[4] = {1 / 1.5, 1 / 1.33, 1.33, 1.5};           /* each face alone */
+    int differs = 0, checked = 0;
+    for (uint32_t j = 0; j < 32; j++)
+        for (uint32_t i = 0; i < 64; i++) {
+            double o3[3], d[3], x = 0, xf = 0;
+            pixel_ray(c, i, j, o3, d);
+            assert_true(through_layers(o3, d, zs, stacked, 4, -5.0, &x));
+            bool tir = !through_layers(o3, d, zs, by_side, 4, -5.0, &xf);
+            if (fabs(x) < 0.02) continue;
+            bool want_red = x > 0;
+            if (!tir && fabs(xf) > 0.02 && (xf > 0) != want_red) differs++;
+            const float *gp = img + 3 * (j * 64 + i);
+            if (want_red) assert_true(gp[0] == 1.0f && gp[2] == 0.0f);
+            else assert_true(gp[0] == 0.0f && gp[2] == 1.0f);
+            checked++;
+        }
+    assert_true(checked > 1500);
+    if (differs < 32) fail_msg("the two models differ in only %d pixels", differs);
+    free(img);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
 /* Looking up from inside glass (ior 1.5) at its flat surface: rays steeper than the critical
  * angle asin(1/1.5) leave and see the red ceiling; flatter ones are totally reflected down to
  * the blue floor. */
@@ -1510,6 +1578,7 @@ int main(void)
         cmocka_unit_test(test_vertex_normals),
         cmocka_unit_test(test_mirror),
         cmocka_unit_test(test_refraction_slab),
+        cmocka_unit_test(test_nested_media),
         cmocka_unit_test(test_total_internal_reflection),
         cmocka_unit_test(test_determinism_threads_schedules),
         cmocka_unit_test(test_tiles_match_full_frame),
