@@ -41,7 +41,8 @@ def setup_scene(kdrt, name, camera_bounds=None, size=512):
     """Load a scene and dress it as bench_render.c does: objects without materials stand on a
     mirror floor (reflectivity 0.5) under one point light above and in front; the showcase room
     gets the point light under its ceiling instead of its emissive panel (one light, as issue 5
-    asks; a scene with lights does not sample its emissive triangles). The camera looks at the
+    asks: the panel's emission is set to 0, since emissive triangles are area lights whatever
+    other lights a scene has). The camera looks at the
     object from the front-right-above and is fitted to camera_bounds (the object's own box when
     None, before the floor is added); in the showcase it stands inside the room.
     Returns (scene, camera, description)."""
@@ -63,6 +64,10 @@ def setup_scene(kdrt, name, camera_bounds=None, size=512):
         desc["floor"] = "mirror, reflectivity 0.5"
     if room:
         light = (1.0, hi[1] - 0.5, 2.0)
+        for i, m in enumerate(scene.materials):
+            if max(m.emission) > 0:
+                m.emission = (0.0, 0.0, 0.0)
+                scene.set_material(i, m)
     else:
         light = (c[0] + 0.6 * ext, hi[1] + 0.8 * ext, c[2] + 0.9 * ext)
     scene.add_light(type="point", position=light)

@@ -668,10 +668,13 @@ KDRT_API kdrt_status kdrt_camera_ray(const kdrt_camera *camera, float x, float y
  * weight (the product of reflectivity/transparency factors, largest colour component) is at
  * least min_contribution and its depth is below max_depth (primary rays have depth 0).
  *
- * Lights: the scene's lights. When the scene has no lights, its emissive triangles (material
- * emission != 0) are area lights; when it has neither, a default white point light of intensity
- * 1 without fall-off is placed at the eye, raised along the camera's up vector by a quarter of
- * the eye-to-look-at distance ("headlight", so shadows fall visibly below objects).
+ * Lights: the scene's lights, and its emissive triangles (material emission != 0) as area
+ * lights: those of a material with a KDRT_LIGHT_TRIANGLES light scaled by that light's colour
+ * and intensity, those of any other emissive material with scale 1, whatever other lights the
+ * scene has (set a material's emission to 0 to stop it lighting). When the scene has no lights
+ * and no emissive triangles, a default white point light of intensity 1 without fall-off is
+ * placed at the eye, raised along the camera's up vector by a quarter of the eye-to-look-at
+ * distance ("headlight", so shadows fall visibly below objects).
  *
  * Secondary rays start at the hit point computed from the barycentrics, offset along the
  * geometric normal by 2^-18 times the largest vertex coordinate magnitude of the triangle

@@ -39,8 +39,8 @@ static void usage(FILE *f, const view_opts *d)
           "  --camera-path FILE       render one frame per line of FILE, 'EX,EY,EZ LX,LY,LZ [FOV]'\n"
           "                           (eye, look-at, vertical fov in degrees; '#' starts a comment\n"
           "                           line), written as NAME_0001.EXT, ... (up as --up)\n"
-          "lights (repeatable; the scene's own lights are kept; with no lights at all the scene's\n"
-          "emissive triangles are area lights, else a headlight above the eye is used):\n", f);
+          "lights (repeatable; added to the scene's own lights and its emissive triangles, which\n"
+          "are area lights; with none of these a headlight above the eye is used):\n", f);
     view_opts_usage(f, VO_LIGHTS, d);
     fputs("materials (repeatable; NAME is a material name from the MTL file, or * for all):\n", f);
     view_opts_usage(f, VO_MATERIALS, d);

@@ -86,6 +86,14 @@ static void prepare_light(kdrt__light *pl, const kdrt_light *l)
     pl->cos_cone = cosf(l->cone_angle);
 }
 
+/* Whether the scene has a KDRT_LIGHT_TRIANGLES light of material m. */
+static bool emitter_light_of(const kdrt_scene *s, uint32_t m)
+{
+    for (size_t i = 0; i < s->light_count; i++)
+        if (s->lights[i].type == KDRT_LIGHT_TRIANGLES && s->lights[i].material == m) return true;
+    return false;
+}
+
 kdrt_status kdrt__render_ctx_init(kdrt__render_ctx *ctx)
 {
     const kdrt_scene *s = ctx->scene;
@@ -97,15 +105,14 @@ kdrt_status kdrt__render_ctx_init(kdrt__render_ctx *ctx)
     uint32_t g = (uint32_t)lrint(sqrt((double)n));
     ctx->area_grid = g < 1 ? 1 : g;
 
+    /* Every emissive material is an area light: through the scene's KDRT_LIGHT_TRIANGLES light
+     * of it (with that light's colour and intensity), or else automatically (scale 1), next to
+     * the point, spot and area lights. */
     size_t nl = s->light_count, ne = 0;
     for (size_t i = 0; i < nl; i++)
         if (s->lights[i].type == KDRT_LIGHT_TRIANGLES) ne++;
-    bool auto_emitters = false;
-    if (nl == 0) {
-        for (size_t m = 0; m < s->material_count; m++)
-            if (emissive(&s->materials[m])) ne++;
-        auto_emitters = ne > 0;
-    }
+    for (size_t m = 0; m < s->material_count; m++)
+        if (emissive(&s->materials[m]) && !emitter_light_of(s, (uint32_t)m)) ne++;
     ctx->lights = kdrt__calloc_array(nl ? nl : 1, sizeof *ctx->lights);
     ctx->emitters = kdrt__calloc_array(ne ? ne : 1, sizeof *ctx->emitters);
     if (!ctx->lights || !ctx->emitters) goto oom;
@@ -120,13 +127,11 @@ kdrt_status kdrt__render_ctx_init(kdrt__render_ctx *ctx)
             prepare_light(&ctx->lights[ctx->light_count++], l);
         }
     }
-    if (auto_emitters) {
-        const float one[3] = {1.0f, 1.0f, 1.0f};
-        for (size_t m = 0; m < s->material_count; m++)
-            if (emissive(&s->materials[m]) &&
-                !emitter_build(ctx, (uint32_t)m, one, &ctx->emitters[ctx->emitter_count++]))
-                goto oom;
-    }
+    const float one[3] = {1.0f, 1.0f, 1.0f};
+    for (size_t m = 0; m < s->material_count; m++)
+        if (emissive(&s->materials[m]) && !emitter_light_of(s, (uint32_t)m) &&
+            !emitter_build(ctx, (uint32_t)m, one, &ctx->emitters[ctx->emitter_count++]))
+            goto oom;
     bool any = ctx->light_count > 0;
     for (uint32_t i = 0; i < ctx->emitter_count; i++) any = any || ctx->emitters[i].count > 0;
     if (!any && nl == 0) {

@@ -89,6 +89,16 @@ static int bench_scene(const char *name, uint32_t size, int frames, int pmax)
         l.position[0] = 1.0f;
         l.position[1] = hi[1] - 0.5f;
         l.position[2] = 2.0f;
+        /* the point light instead of the emissive panel (emissive triangles are area lights
+         * whatever other lights the scene has): one light, as bench/common.py sets it up */
+        for (uint32_t i = 0; i < si.material_count; i++) {
+            kdrt_material m;
+            if (kdrt_scene_get_material(scene, i, &m) == KDRT_OK &&
+                (m.emission[0] > 0 || m.emission[1] > 0 || m.emission[2] > 0)) {
+                m.emission[0] = m.emission[1] = m.emission[2] = 0.0f;
+                kdrt_scene_set_material(scene, i, &m);
+            }
+        }
     }
     kdrt_scene_add_light(scene, &l, NULL);
 

@@ -574,6 +574,62 @@ static void test_vertex_normals(void **state)
     kdrt_tree_release(t);
 }
 
+/* Emissive triangles are area lights next to the scene's other lights: a plane under a point
+ * light and an emissive panel gets the sum of what each gives alone; a KDRT_LIGHT_TRIANGLES
+ * light of the panel's material scales the panel (intensity 2: twice its light) instead of adding
+ * it a second time. */
+static void test_emitters_with_lights(void **state)
+{
+    (void)state;
+    float *img[4];
+    kdrt_render_stats st[4];
+    for (int k = 0; k < 4; k++) {   /* 0: both, 1: point only, 2: panel only, 3: point + panel x2 */
+        kdrt_scene *s = new_scene();
+        kdrt_material m, e;
+        kdrt_material_init(&m);
+        kdrt_material_init(&e);
+        float glow = k == 1 ? 0.0f : 3.0f;
+        e.emission[0] = e.emission[1] = e.emission[2] = glow;
+        uint32_t grey = add_material(s, &m), em = add_material(s, &e);
+        add_rect(s, 1, 0.0f, -5, 5, -5, 5, 1, grey);
+        add_rect(s, 1, 2.5f, -0.5f, 0.5f, -0.5f, 0.5f, -1, em);
+        kdrt_light l;
+        kdrt_light_init(&l);
+        l.position[0] = 1.5f;
+        l.position[1] = 2.0f;
+        if (k != 2) assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+        if (k == 3) {
+            kdrt_light tl;
+            kdrt_light_init(&tl);
+            tl.type = KDRT_LIGHT_TRIANGLES;
+            tl.material = em;
+            tl.intensity = 2.0f;
+            assert_int_equal(kdrt_scene_add_light(s, &tl, NULL), KDRT_OK);
+        }
+        kdrt_tree *t = build(s);
+        kdrt_camera *c = camera(2.5f, 1.8f, 2.5f, 0, 0, 0, 60, 32, 32);
+        kdrt_render_options o;
+        kdrt_render_options_init(&o);
+        o.area_light_samples = 16;
+        o.ambient[0] = o.ambient[1] = o.ambient[2] = 0.0f;
+        img[k] = render(t, c, &o, &st[k]);
+        kdrt_camera_release(c);
+        kdrt_tree_release(t);
+    }
+    /* the panel's 16 samples per lit point are traced with the point light there too */
+    assert_true(st[0].shadow_rays == st[1].shadow_rays + st[2].shadow_rays);
+    assert_true(st[3].shadow_rays == st[0].shadow_rays);
+    int lit = 0;
+    for (int i = 0; i < 32 * 32 * 3; i++) {
+        float point = img[1][i], panel = img[2][i];
+        if (panel > 1e-3f && point > 1e-3f) lit++;
+        assert_true(fabsf(img[0][i] - (point + panel)) <= 1e-5f * (1.0f + point + panel));
+        assert_true(fabsf(img[3][i] - (point + 2.0f * panel)) <= 1e-5f * (1.0f + point + panel));
+    }
+    assert_true(lit > 500);
+    for (int k = 0; k < 4; k++) free(img[k]);
+}
+
 /* ---------------------------------------------------------------------------------------- */
 /* Mirror, refraction, total internal reflection                                             */
 
@@ -1584,6 +1640,7 @@ int main(void)
         cmocka_unit_test(test_tiles_match_full_frame),
         cmocka_unit_test(test_adaptive_supersampling),
         cmocka_unit_test(test_area_and_emissive_lights),
+        cmocka_unit_test(test_emitters_with_lights),
         cmocka_unit_test(test_packets_match_single_rays),
         cmocka_unit_test(test_golden_bunny),
         cmocka_unit_test(test_golden_cornell_water),
