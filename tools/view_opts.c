@@ -333,7 +333,7 @@ int view_opts_camera(const view_opts *o, kdrt_scene *scene, const char *input, k
     kdrt_camera *cam = NULL;
     if (kdrt_camera_create(eye, look, o->up, o->fov, (uint32_t)o->width, (uint32_t)o->height, &cam) != KDRT_OK ||
         (fitted && kdrt_camera_fit_scene(cam, scene) != KDRT_OK)) {
-        SAY(err, "%s: camera: %s\n", o->prog, kdrt_last_error());
+        SAY(err, "%s: %s\n", o->prog, kdrt_last_error());   /* the message starts with "camera:" */
         kdrt_camera_release(cam);
         return 1;
     }

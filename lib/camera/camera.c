@@ -8,6 +8,17 @@
 #define KDRT__CAMERA_MAX_SIZE 65536u
 #define KDRT__PI 3.14159265358979323846
 
+/* Normalise a finite vector whose squared length may overflow or underflow (an eye 1e30 away):
+ * scaled by its largest component first. false for the zero vector. */
+static bool normalize_scaled(float a[3])
+{
+    float m = fmaxf(fabsf(a[0]), fmaxf(fabsf(a[1]), fabsf(a[2])));
+    if (!(m > 0.0f)) return false;
+    kdrt__v3_scale(a, a, 1.0f / m);
+    if (!kdrt__v3_finite(a)) return false;   /* m subnormal: 1/m overflowed */
+    return kdrt__v3_normalize(a) > 0.0f;
+}
+
 kdrt_status kdrt__camera_configure(kdrt_camera *cam, const float eye[3], const float look_at[3],
                                    const float up[3], float fov_degrees, uint32_t width,
                                    uint32_t height)
@@ -22,11 +33,11 @@ kdrt_status kdrt__camera_configure(kdrt_camera *cam, const float eye[3], const f
                           height, KDRT__CAMERA_MAX_SIZE);
     float f[3], r[3], u[3], upn[3];
     kdrt__v3_sub(f, look_at, eye);
-    if (!(kdrt__v3_normalize(f) > 0.0f) || !kdrt__v3_finite(f))
-        return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "camera: eye and look_at coincide");
+    if (!kdrt__v3_finite(f))
+        return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "camera: eye and look_at too far apart (overflow)");
+    if (!normalize_scaled(f)) return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "camera: eye and look_at coincide");
     kdrt__v3_copy(upn, up);
-    if (!(kdrt__v3_normalize(upn) > 0.0f) || !kdrt__v3_finite(upn))
-        return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "camera: up vector is zero");
+    if (!normalize_scaled(upn)) return kdrt__fail(KDRT_ERR_INVALID_ARGUMENT, "camera: up vector is zero");
     kdrt__v3_cross(r, f, upn);
     /* sin of the angle between view and up; below ~0.0006 degrees the basis is meaningless. */
     if (!(kdrt__v3_normalize(r) > 1e-5f))

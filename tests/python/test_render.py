@@ -40,9 +40,13 @@ def test_camera_errors():
         kdrt.Camera(fov=180)
     with pytest.raises(ValueError, match="3 components"):
         kdrt.Camera(eye=(0, 0))
+    with pytest.raises(kdrt.InvalidArgumentError, match="out of range"):
+        kdrt.Camera(width=2 ** 33)   # would wrap to 0 as a uint32
     cam = kdrt.Camera()
     with pytest.raises(kdrt.InvalidArgumentError):
         cam.set_size(0, 10)
+    with pytest.raises(kdrt.InvalidArgumentError, match="out of range"):
+        cam.set_size(640, 2 ** 32 + 480)
     with pytest.raises(kdrt.InvalidArgumentError):
         cam.zoom(-1)
     with pytest.raises(ValueError, match="direction"):

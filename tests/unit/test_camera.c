@@ -88,6 +88,9 @@ static void test_invalid(void **state)
     assert_int_equal(kdrt_camera_set_view(c, above, origin, UP), KDRT_ERR_INVALID_ARGUMENT);
     assert_int_equal(kdrt_camera_zoom(c, 0.0f), KDRT_ERR_INVALID_ARGUMENT);
     assert_int_equal(kdrt_camera_zoom(c, NAN), KDRT_ERR_INVALID_ARGUMENT);
+    /* zooming out by 1e38 overflows the eye position: refused as such, not as a bad up vector */
+    assert_int_equal(kdrt_camera_zoom(c, 1e-38f), KDRT_ERR_INVALID_ARGUMENT);
+    assert_null(strstr(kdrt_last_error(), "parallel"));
     assert_int_equal(kdrt_camera_tilt(c, KDRT_DIRECTION_UP, NAN), KDRT_ERR_INVALID_ARGUMENT);
     assert_int_equal(kdrt_camera_tilt(c, (kdrt_direction)7, 1.0f), KDRT_ERR_INVALID_ARGUMENT);
     assert_int_equal(kdrt_camera_orbit(c, nan3, KDRT_DIRECTION_UP, 1.0f), KDRT_ERR_INVALID_ARGUMENT);

@@ -282,6 +282,33 @@ static void test_lights(void **state)
     assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
     bad.attenuation[1] = -1;
     assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    /* spot lights need a direction, a cone in (0, pi] and an exponent >= 0 */
+    bad = l;
+    bad.type = KDRT_LIGHT_SPOT;
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_OK);   /* the defaults are valid */
+    assert_int_equal(kdrt_scene_remove_light(s, 2), KDRT_OK);
+    bad.direction[0] = bad.direction[1] = bad.direction[2] = 0.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    assert_non_null(strstr(kdrt_last_error(), "direction is zero"));
+    bad.direction[1] = -1.0f;
+    bad.cone_angle = 0.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    bad.cone_angle = 4.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    bad.cone_angle = 0.5f;
+    bad.spot_exponent = -1.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    /* area lights need two non-parallel edges */
+    bad = l;
+    bad.type = KDRT_LIGHT_AREA;
+    bad.edge_u[0] = 1.0f;
+    bad.edge_v[0] = 2.0f;   /* parallel to edge_u */
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    assert_non_null(strstr(kdrt_last_error(), "no area"));
+    bad.edge_v[0] = 0.0f;
+    bad.edge_v[2] = 1.0f;
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_OK);
+    assert_int_equal(kdrt_scene_remove_light(s, 2), KDRT_OK);
     bad = l;
     bad.type = KDRT_LIGHT_TRIANGLES;
     bad.material = 0; /* no materials yet */
@@ -293,6 +320,7 @@ static void test_lights(void **state)
     assert_int_equal(kdrt_scene_add_light(s, &bad, &idx), KDRT_OK);
     assert_int_equal(idx, 2);
     bad.type = KDRT_LIGHT_AREA;
+    bad.edge_u[0] = bad.edge_v[2] = 0.5f;
     assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_OK);
     assert_int_equal(info_of(s).light_count, 4);
     kdrt_scene_release(s);

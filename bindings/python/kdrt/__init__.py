@@ -868,6 +868,14 @@ def _direction(d):
     return int(d)
 
 
+def _check_size(width, height):
+    """Image sizes go to C as uint32: refuse what would wrap (2**33 would become 0)."""
+    for v in (width, height):
+        if int(v) < 0 or int(v) > 0xffffffff:
+            raise InvalidArgumentError(_lib.ERR_INVALID_ARGUMENT,
+                                       "camera: image size %dx%d out of range" % (int(width), int(height)))
+
+
 class Camera(_Closable):
     """A pinhole camera (kdrt_camera): Camera(eye, look_at, up=(0, 1, 0), fov=45, width=640,
     height=480); fov is vertical, in degrees."""
@@ -877,6 +885,7 @@ class Camera(_Closable):
         self._handle = None
         h = _lib.camera_p()
         e, a, u = _vec3(eye, "eye"), _vec3(look_at, "look_at"), _vec3(up, "up")
+        _check_size(width, height)
         _check(_C.kdrt_camera_create(_f32p(e), _f32p(a), _f32p(u), float(fov), int(width),
                                      int(height), ctypes.byref(h)))
         self._handle = h
@@ -943,6 +952,7 @@ class Camera(_Closable):
         return self.lens[2]
 
     def set_size(self, width, height):
+        _check_size(width, height)
         _check(_C.kdrt_camera_set_size(self._h, int(width), int(height)))
 
     def tilt(self, direction, degrees):
