@@ -270,7 +270,9 @@ KDRT_API kdrt_status kdrt_scene_add_material(kdrt_scene *scene, const kdrt_mater
 
 /** Append a copy of a light; its index is stored in *index (may be NULL). Lights may be added
  *  and removed after a tree is built, but not while a render reads the scene.
- *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, unknown type, NaN fields, material out of range).
+ *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL, unknown type, NaN or infinite fields, negative or
+ *  all-zero attenuation, material out of range, a spot light with a zero direction, a cone
+ *  angle outside (0, pi] or a negative exponent, an area light whose edges span no area).
  *  @since 0.1 */
 KDRT_API kdrt_status kdrt_scene_add_light(kdrt_scene *scene, const kdrt_light *light,
                                           uint32_t *index);
@@ -728,8 +730,11 @@ typedef struct kdrt_render_options {
     uint64_t seed;               /**< seeds jitter and area-light sampling, default 0 */
     kdrt_progress_fn progress;   /**< kdrt_render / kdrt_render_tile: called on the calling thread
                                       with the fraction of tiles done (over both passes of
-                                      adaptive AA), about every 1 %, and once with 1 when the
-                                      image is complete (that call's return value is ignored);
+                                      adaptive AA) after each of the calling thread's own tiles
+                                      once the fraction grew by 1 % (all threads' tiles count, but
+                                      with several threads the reports are sparser), and once
+                                      with 1 when the image is complete (that call's return
+                                      value is ignored);
                                       nonzero stops the render: the call then returns
                                       KDRT_ERR_CANCELLED with rgb_out partly written. May be NULL
                                       (the default). Jobs require NULL (they report through their
@@ -753,9 +758,10 @@ typedef struct kdrt_render_stats {
 } kdrt_render_stats;
 
 /** Render the camera's full image of tree's scene into rgb_out (width*height*3 floats, caller
- *  owned, written completely). options may be NULL (defaults); stats may be NULL.
- *  Errors: KDRT_ERR_INVALID_ARGUMENT (NULL tree/camera/rgb_out, bad options),
- *  KDRT_ERR_OUT_OF_MEMORY. The tree and camera are only read; any number of renders may share
+ *  owned, written completely unless the progress callback cancelled). options may be NULL
+ *  (defaults); stats may be NULL. Errors: KDRT_ERR_INVALID_ARGUMENT (NULL tree/camera/rgb_out,
+ *  bad options), KDRT_ERR_OUT_OF_MEMORY, KDRT_ERR_CANCELLED (options->progress returned nonzero;
+ *  rgb_out is then partly written). The tree and camera are only read; any number of renders may share
  *  them, but the scene's lights and materials must not change meanwhile. @since 0.1 */
 KDRT_API kdrt_status kdrt_render(const kdrt_tree *tree, const kdrt_camera *camera,
                                  const kdrt_render_options *options, float *rgb_out,
@@ -765,7 +771,8 @@ KDRT_API kdrt_status kdrt_render(const kdrt_tree *tree, const kdrt_camera *camer
  *  floats, row-major, caller owned). The pixels are bit-identical to the same pixels of
  *  kdrt_render() with the same options, whatever the tiling (for distributing a frame over
  *  processes). stats may be NULL. Errors: KDRT_ERR_INVALID_ARGUMENT (rectangle empty or outside
- *  the image, NULL pointers, bad options), KDRT_ERR_OUT_OF_MEMORY. @since 0.1 */
+ *  the image, NULL pointers, bad options), KDRT_ERR_OUT_OF_MEMORY, KDRT_ERR_CANCELLED (see
+ *  kdrt_render). @since 0.1 */
 KDRT_API kdrt_status kdrt_render_tile(const kdrt_tree *tree, const kdrt_camera *camera,
                                       const kdrt_render_options *options, uint32_t x0,
                                       uint32_t y0, uint32_t w, uint32_t h, float *rgb_out,

@@ -37,8 +37,9 @@ static void usage(FILE *f, const view_opts *d)
     fputs("  --frames N               render N frames orbiting 360/N degrees each around the\n"
           "                           look-at point, written as NAME_0001.EXT, NAME_0002.EXT, ...\n"
           "  --camera-path FILE       render one frame per line of FILE, 'EX,EY,EZ LX,LY,LZ [FOV]'\n"
-          "                           (eye, look-at, vertical fov in degrees; '#' starts a comment\n"
-          "                           line), written as NAME_0001.EXT, ... (up as --up)\n"
+          "                           (eye, look-at, vertical fov in degrees, --fov when left out;\n"
+          "                           '#' starts a comment line), written as NAME_0001.EXT, ...\n"
+          "                           (up as --up)\n"
           "lights (repeatable; added to the scene's own lights and its emissive triangles, which\n"
           "are area lights; with none of these a headlight above the eye is used):\n", f);
     view_opts_usage(f, VO_LIGHTS, d);
@@ -102,8 +103,8 @@ static int read_camera_path(const char *file, path_key **keys, int *n)
         path_key k = {{0, 0, 0}, {0, 0, 0}, 0.0f, lineno};
         if (nt < 2 || nt > 3 || !cli_parse_floats(tok[0], k.eye, 3) || !cli_parse_floats(tok[1], k.look, 3) ||
             (nt == 3 && !cli_parse_float(tok[2], 0.01f, 179.99f, &k.fov))) {
-            fprintf(stderr, "kdrender: %s:%d: expected 'EX,EY,EZ LX,LY,LZ [FOV]' (FOV in (0, 180))\n", file,
-                    lineno);
+            fprintf(stderr, "kdrender: %s:%d: expected 'EX,EY,EZ LX,LY,LZ [FOV]' (FOV in [0.01, 179.99])\n",
+                    file, lineno);
             code = EXIT_INPUT;
             break;
         }
@@ -216,6 +217,7 @@ int main(int argc, char **argv)
     const char *path_file = NULL;
     path_key *keys = NULL;
     int nkeys = 0;
+    float base_fov = 45.0f;   /* --camera-path lines without a FOV: the camera's (--fov) */
     view_opts vo;
     view_opts_init(&vo, "kdrender", 640, 480, 65536);
     kdrt_render_options opt;
@@ -307,12 +309,12 @@ int main(int argc, char **argv)
         if ((code = read_camera_path(path_file, &keys, &nkeys)) != 0) goto out;
         frames = nkeys;
         /* every frame's camera is checked before the first image is written */
-        float e[3], l[3], up[3], fov;
+        float e[3], l[3], up[3];
         kdrt_camera_get_view(cam, e, l, up);
-        kdrt_camera_get_lens(cam, &fov, NULL, NULL);
+        kdrt_camera_get_lens(cam, &base_fov, NULL, NULL);
         for (int k = 0; k < nkeys; k++) {
             kdrt_camera *probe = NULL;
-            if (kdrt_camera_create(keys[k].eye, keys[k].look, up, keys[k].fov > 0 ? keys[k].fov : fov,
+            if (kdrt_camera_create(keys[k].eye, keys[k].look, up, keys[k].fov > 0 ? keys[k].fov : base_fov,
                                    (uint32_t)width, (uint32_t)height, &probe) != KDRT_OK) {
                 fprintf(stderr, "kdrender: %s:%d: %s\n", path_file, keys[k].line, kdrt_last_error());
                 code = EXIT_INPUT;
@@ -337,7 +339,7 @@ int main(int argc, char **argv)
             float e[3], l[3], up[3];
             kdrt_camera_get_view(cam, e, l, up);
             if (kdrt_camera_set_view(cam, keys[f].eye, keys[f].look, up) != KDRT_OK ||
-                (keys[f].fov > 0 && kdrt_camera_set_fov(cam, keys[f].fov) != KDRT_OK)) {
+                kdrt_camera_set_fov(cam, keys[f].fov > 0 ? keys[f].fov : base_fov) != KDRT_OK) {
                 fprintf(stderr, "kdrender: %s:%d: %s\n", path_file, keys[f].line, kdrt_last_error());
                 code = EXIT_INPUT;
                 goto out;

@@ -170,21 +170,8 @@ kdrt_status kdrt_scene_add_light(kdrt_scene *scene, const kdrt_light *light, uin
               "kdrt_scene_add_light: attenuation terms must be >= 0 and not all 0");
     CHECK_ARG(light->type != KDRT_LIGHT_TRIANGLES || light->material < scene->material_count,
               "kdrt_scene_add_light: material %u out of range", light->material);
-    if (light->type == KDRT_LIGHT_SPOT) {
-        const float *d = light->direction;
-        CHECK_ARG(d[0] != 0.0f || d[1] != 0.0f || d[2] != 0.0f, "kdrt_scene_add_light: spot direction is zero");
-        CHECK_ARG(light->cone_angle > 0.0f && light->cone_angle <= 3.14159266f,
-                  "kdrt_scene_add_light: spot cone_angle %g not in (0, pi]", (double)light->cone_angle);
-        CHECK_ARG(light->spot_exponent >= 0.0f, "kdrt_scene_add_light: spot_exponent %g < 0",
-                  (double)light->spot_exponent);
-    }
-    if (light->type == KDRT_LIGHT_AREA) {
-        const float *u = light->edge_u, *v = light->edge_v;
-        double cx = (double)u[1] * v[2] - (double)u[2] * v[1], cy = (double)u[2] * v[0] - (double)u[0] * v[2],
-               cz = (double)u[0] * v[1] - (double)u[1] * v[0];
-        CHECK_ARG(cx != 0.0 || cy != 0.0 || cz != 0.0,
-                  "kdrt_scene_add_light: area light edges are zero or parallel (no area)");
-    }
+    const char *shape = kdrt__light_shape_problem(light);
+    CHECK_ARG(!shape, "kdrt_scene_add_light: %s", shape);
     size_t cap = scene->light_capacity;
     if (scene->light_count >= 0xfffffffeu) return kdrt__fail(KDRT_ERR_LIMIT, "too many lights");
     if (!kdrt__grow((void **)&scene->lights, &cap, scene->light_count + 1, sizeof(kdrt_light)))

@@ -171,7 +171,7 @@ static kdrt_status nav_axis(const kdrt_camera *cam, kdrt_direction dir, float de
         kdrt__v3_copy(axis, cam->right);
     } else {
         kdrt__v3_copy(axis, cam->up);
-        kdrt__v3_normalize(axis);
+        normalize_scaled(axis);   /* up (0, 1e30, 0) is valid; its squared length is not */
     }
     *angle = a;
     return KDRT_OK;

@@ -510,6 +510,8 @@ static kdrt_status check_materials_lights(const char *name, const kdrt__file_vie
                           light.material, ULL(v->material_count));
         if (!all_zero(l + 92, 4))
             return FORMAT("%s: reserved bytes of light %llu are not zero", name, ULL(i));
+        const char *shape = kdrt__light_shape_problem(&light);
+        if (shape) return FORMAT("%s: light %llu: %s", name, ULL(i), shape);
     }
     return KDRT_OK;
 }

@@ -187,6 +187,8 @@ typedef struct medium {
     const struct medium *outer;
 } medium;
 
+#define MEDIA_COPIES 4   /* media above one that a ray leaves out of order, copied (secondary4) */
+
 static void surface_at(const kdrt__render_ctx *ctx, const float d[3], const kdrt_hit *hit, surface *sf)
 {
     const kdrt_scene *s = ctx->scene;
@@ -501,6 +503,7 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
     kdrt_ray r[4];
     float w[4], tmp[12], tir_weight[4] = {0.0f, 0.0f, 0.0f, 0.0f};
     medium inner[4];          /* the media entered by this bounce's refracted rays */
+    medium popped[4][MEDIA_COPIES];   /* stacks with a medium taken from under others */
     const medium *rmed[4];    /* the medium each traced ray travels in */
     int go = 0;
     for (int i = 0; i < 4; i++) {
@@ -511,9 +514,11 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         if (!(transparency > 0.0f)) continue;
         w[i] = weight[i] * transparency * max3(m->transmission_filter);
         if (!(w[i] >= ctx->opt.min_contribution)) continue;
-        /* n1 / n2 from the media: entering m from the current medium, or leaving m into the
-         * medium around it (the next one out when m is the innermost; when the path never
-         * entered m, e.g. a camera inside it, the current one) */
+        /* n1 / n2 from the media: entering m goes from the current medium into m; leaving m
+         * goes into the medium around it when m is the innermost, into the current one when
+         * the path never entered m (a camera inside it), and, when m lies under media entered
+         * after it (overlapping objects), nowhere: the ray stays in the innermost medium
+         * (eta 1) and m leaves the stack (the media above it are copied onto m's outer). */
         float ior = m->ior > 0.0f ? m->ior : 1.0f, eta, t[3];
         const medium *cur = med[i];
         if (sf->entering) {
@@ -523,9 +528,30 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
             rmed[i] = &inner[i];
             eta = (cur ? cur->ior : 1.0f) / ior;
         } else {
-            const medium *out = cur && cur->m == m ? cur->outer : cur;
-            rmed[i] = out;
-            eta = ior / (out ? out->ior : 1.0f);
+            int above = 0;
+            const medium *p = cur;
+            while (p && p->m != m) {
+                p = p->outer;
+                above++;
+            }
+            if (!p) {
+                rmed[i] = cur;
+                eta = ior / (cur ? cur->ior : 1.0f);
+            } else if (p == cur) {
+                rmed[i] = cur->outer;
+                eta = ior / (cur->outer ? cur->outer->ior : 1.0f);
+            } else {
+                eta = 1.0f;
+                rmed[i] = cur;   /* more than MEDIA_COPIES above m: m stays (a rare case) */
+                if (above <= MEDIA_COPIES) {
+                    const medium *q = cur;
+                    for (int k = 0; k < above; k++, q = q->outer) {
+                        popped[i][k] = *q;
+                        popped[i][k].outer = k + 1 < above ? &popped[i][k + 1] : p->outer;
+                    }
+                    rmed[i] = &popped[i][0];
+                }
+            }
         }
         bool ok = refract(sh[i].d, sf->n, eta, t);
         if (ok && kdrt__v3_dot(t, sf->ng) >= 0.0f) ok = refract(sh[i].d, sf->ng, eta, t);

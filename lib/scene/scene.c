@@ -233,3 +233,20 @@ void kdrt__scene_trim(kdrt_scene *s)
         s->triangle_capacity = n;
     }
 }
+
+const char *kdrt__light_shape_problem(const kdrt_light *l)
+{
+    if (l->type == KDRT_LIGHT_SPOT) {
+        const float *d = l->direction;
+        if (d[0] == 0.0f && d[1] == 0.0f && d[2] == 0.0f) return "spot direction is zero";
+        if (!(l->cone_angle > 0.0f && l->cone_angle <= 3.14159266f)) return "spot cone_angle not in (0, pi]";
+        if (!(l->spot_exponent >= 0.0f)) return "spot_exponent < 0";
+    } else if (l->type == KDRT_LIGHT_AREA) {
+        /* the renderer samples the parallelogram in float: its area must be nonzero there */
+        const float *u = l->edge_u, *v = l->edge_v;
+        float c[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+        if ((c[0] == 0.0f && c[1] == 0.0f && c[2] == 0.0f) || !isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
+            return "area light edges are zero or parallel (no area)";
+    }
+    return NULL;
+}

@@ -62,6 +62,11 @@ uint32_t kdrt__scene_find_material(const kdrt_scene *s, const char *name);
 
 /* Bounding box of the vertices referenced by triangles. */
 void kdrt__scene_bounds(const kdrt_scene *s, float lo[3], float hi[3]);
+
+/* What is wrong with a spot or area light's shape (a zero spot direction, a cone outside
+ * (0, pi], a negative spot exponent, area edges without area in float), or NULL. Shared by
+ * kdrt_scene_add_light and the .kdtree reader. */
+const char *kdrt__light_shape_problem(const kdrt_light *l);
 size_t kdrt__scene_memory(const kdrt_scene *s);
 
 /* Shrink arrays to their size after loading. */

@@ -104,6 +104,10 @@ check '[ -f "$tmp/cp_0001.ppm" ] && [ -f "$tmp/cp_0002.ppm" ] && [ ! -e "$tmp/cp
 expect 0 "--eye/--look-at of the first path line" -- "$kdrender" "$scene" -o "$tmp/cp1.ppm" $small --eye 0,1.2,4 --look-at 0,0.5,0
 check 'cmp -s "$tmp/cp_0001.ppm" "$tmp/cp1.ppm"' "path frame 1 is that camera"
 check '! cmp -s "$tmp/cp_0001.ppm" "$tmp/cp_0002.ppm"' "path frames differ"
+printf '0,1.2,4 0,0.5,0 20\n0,1.2,4 0,0.5,0\n' > "$tmp/fovpath.txt"
+expect 0 "--camera-path lines with and without a FOV" -- "$kdrender" "$scene" -o "$tmp/fp.ppm" $small --fov 60 --camera-path "$tmp/fovpath.txt"
+expect 0 "--fov 60 alone" -- "$kdrender" "$scene" -o "$tmp/fp60.ppm" $small --fov 60 --eye 0,1.2,4 --look-at 0,0.5,0
+check 'cmp -s "$tmp/fp_0002.ppm" "$tmp/fp60.ppm"' "a path line without FOV uses --fov, not the line before"
 printf '0,1,4 0,0.5,0\n0,1,4 0,1,4\n' > "$tmp/badpath.txt"
 expect 2 "--camera-path with eye = look-at" -- "$kdrender" "$scene" -o "$tmp/bp.ppm" $small --camera-path "$tmp/badpath.txt"
 grep_in "$tmp/err" "badpath.txt:2:" "the bad line is named"

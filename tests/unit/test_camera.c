@@ -169,6 +169,27 @@ static void test_tilt(void **state)
     kdrt_camera_release(c);
 }
 
+/* A huge up vector is as good as a unit one: the same views after orbiting and tilting. */
+static void test_huge_up(void **state)
+{
+    (void)state;
+    const float eye[3] = {0, 0, 5}, at[3] = {0, 0, 0}, up1[3] = {0, 1, 0}, upbig[3] = {0, 1e30f, 0};
+    kdrt_camera *a = NULL, *b = NULL;
+    assert_int_equal(kdrt_camera_create(eye, at, up1, 45, 8, 8, &a), KDRT_OK);
+    assert_int_equal(kdrt_camera_create(eye, at, upbig, 45, 8, 8, &b), KDRT_OK);
+    assert_int_equal(kdrt_camera_orbit(a, NULL, KDRT_DIRECTION_RIGHT, 90.0f), KDRT_OK);
+    assert_int_equal(kdrt_camera_orbit(b, NULL, KDRT_DIRECTION_RIGHT, 90.0f), KDRT_OK);
+    assert_int_equal(kdrt_camera_tilt(a, KDRT_DIRECTION_LEFT, 20.0f), KDRT_OK);
+    assert_int_equal(kdrt_camera_tilt(b, KDRT_DIRECTION_LEFT, 20.0f), KDRT_OK);
+    float ea[3], la[3], ua[3], eb[3], lb[3], ub[3];
+    kdrt_camera_get_view(a, ea, la, ua);
+    kdrt_camera_get_view(b, eb, lb, ub);
+    assert_true(dist(ea, eb) < 1e-5 && dist(la, lb) < 1e-5);
+    assert_true(fabs(ea[0]) > 4.9);   /* the orbit went a quarter turn round */
+    kdrt_camera_release(a);
+    kdrt_camera_release(b);
+}
+
 static void test_orbit_zoom(void **state)
 {
     (void)state;
@@ -292,7 +313,8 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_create_and_get), cmocka_unit_test(test_invalid),
         cmocka_unit_test(test_rays),           cmocka_unit_test(test_tilt),
-        cmocka_unit_test(test_orbit_zoom),     cmocka_unit_test(test_fit),
+        cmocka_unit_test(test_orbit_zoom),
+        cmocka_unit_test(test_huge_up),     cmocka_unit_test(test_fit),
         cmocka_unit_test(test_fit_scene),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

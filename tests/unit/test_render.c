@@ -771,6 +771,31 @@ static bool through_layers(const double o[3], const double d0[3], const double *
     return true;
 }
 
+/* Every pixel of a 64 x 32 render through c of layers in front of the red (x > 0) / blue (x < 0)
+ * wall at z = zw shows the colour the layers with eta predict (pixels within 0.02 of the edge
+ * skipped), and the prediction with other_eta differs in at least 32 of them (the test can tell
+ * the two models apart). */
+static void check_layers(const kdrt_camera *c, const float *img, const double *zs, const double *eta,
+                         const double *other_eta, int layers, double zw, const char *what)
+{
+    int differs = 0, checked = 0;
+    for (uint32_t j = 0; j < 32; j++)
+        for (uint32_t i = 0; i < 64; i++) {
+            double o3[3], d[3], x, xo;
+            pixel_ray(c, i, j, o3, d);
+            if (!through_layers(o3, d, zs, eta, layers, zw, &x) || fabs(x) < 0.02) continue;
+            if (through_layers(o3, d, zs, other_eta, layers, zw, &xo) && fabs(xo) > 0.02 && (xo > 0) != (x > 0))
+                differs++;
+            const float *gp = img + 3 * (j * 64 + i);
+            if (x > 0 ? !(gp[0] == 1.0f && gp[2] == 0.0f) : !(gp[0] == 0.0f && gp[2] == 1.0f))
+                fail_msg("%s: pixel (%u,%u) is (%g, %g, %g), expected %s", what, i, j, (double)gp[0], (double)gp[1],
+                         (double)gp[2], x > 0 ? "red" : "blue");
+            checked++;
+        }
+    assert_true(checked > 1500);
+    if (differs < 32) fail_msg("%s: the two models differ in only %d pixels", what, differs);
+}
+
 /* Nested media: a glass block (ior 1.5, z in [-3, 0]) holding a water layer (ior 1.33, z in
  * [-2.5, -0.5]), before the red (x > 0) / blue (x < 0) wall at z = -5. The rays bend by 1/1.5,
  * 1.5/1.33, 1.33/1.5 and 1.5/1 at the four faces; taking each face by its side alone (air/glass,
@@ -799,23 +824,42 @@ static void test_nested_media(void **state)
     const double zs[4] = {0, -0.5, -2.5, -3.0};
     const double stacked[4] = {1 / 1.5, 1.5 / 1.33, 1.33 / 1.5, 1.5};   /* with the media stack */
     const double by_side[4] = {1 / 1.5, 1 / 1.33, 1.33, 1.5};           /* each face alone */
-    int differs = 0, checked = 0;
-    for (uint32_t j = 0; j < 32; j++)
-        for (uint32_t i = 0; i < 64; i++) {
-            double o3[3], d[3], x = 0, xf = 0;
-            pixel_ray(c, i, j, o3, d);
-            assert_true(through_layers(o3, d, zs, stacked, 4, -5.0, &x));
-            bool tir = !through_layers(o3, d, zs, by_side, 4, -5.0, &xf);
-            if (fabs(x) < 0.02) continue;
-            bool want_red = x > 0;
-            if (!tir && fabs(xf) > 0.02 && (xf > 0) != want_red) differs++;
-            const float *gp = img + 3 * (j * 64 + i);
-            if (want_red) assert_true(gp[0] == 1.0f && gp[2] == 0.0f);
-            else assert_true(gp[0] == 0.0f && gp[2] == 1.0f);
-            checked++;
-        }
-    assert_true(checked > 1500);
-    if (differs < 32) fail_msg("the two models differ in only %d pixels", differs);
+    check_layers(c, img, zs, stacked, by_side, 4, -5.0, "glass holding water");
+    free(img);
+    kdrt_camera_release(c);
+    kdrt_tree_release(t);
+}
+
+/* Overlapping media: glass A (z in [-1, 0]) and water B (z in [-1.5, -0.5]) overlap in [-1, -0.5],
+ * then a separate glass slab C (z in [-2.5, -2]) before the red / blue wall at z = -5. The medium
+ * entered last wins the overlap: leaving A inside B bends nothing (eta 1) and takes A off the
+ * stack, so leaving B goes into air and C bends as a slab in air. Keeping A on the stack (the
+ * first version) made C "glass in glass" and left the last air segment bent. */
+static void test_overlapping_media(void **state)
+{
+    (void)state;
+    kdrt_scene *s = new_scene();
+    kdrt_material g = glass(1.5f), wtr = glass(1.33f), g2 = glass(1.5f);
+    uint32_t am = add_material(s, &g), bm = add_material(s, &wtr), cm = add_material(s, &g2);
+    uint32_t red = flat_material(s, 1, 0, 0), blue = flat_material(s, 0, 0, 1);
+    add_rect(s, 2, 0.0f, -50, 50, -50, 50, 1, am);
+    add_rect(s, 2, -1.0f, -50, 50, -50, 50, -1, am);
+    add_rect(s, 2, -0.5f, -50, 50, -50, 50, 1, bm);
+    add_rect(s, 2, -1.5f, -50, 50, -50, 50, -1, bm);
+    add_rect(s, 2, -2.0f, -50, 50, -50, 50, 1, cm);
+    add_rect(s, 2, -2.5f, -50, 50, -50, 50, -1, cm);
+    add_rect(s, 2, -5.0f, 0, 50, -50, 50, 1, red);
+    add_rect(s, 2, -5.0f, -50, 0, -50, 50, 1, blue);
+    kdrt_tree *t = build(s);
+    kdrt_camera *c = camera(-3.5f, 0.3f, 2.0f, 0.5f, 0, -5.0f, 40, 64, 32);
+    kdrt_render_options o;
+    kdrt_render_options_init(&o);
+    o.max_depth = 16;
+    float *img = render(t, c, &o, NULL);
+    const double zs[6] = {0, -0.5, -1.0, -1.5, -2.0, -2.5};
+    const double want_eta[6] = {1 / 1.5, 1.5 / 1.33, 1.0, 1.33, 1 / 1.5, 1.5};
+    const double kept_eta[6] = {1 / 1.5, 1.5 / 1.33, 1.5 / 1.33, 1.33 / 1.5, 1.0, 1.0};   /* A kept */
+    check_layers(c, img, zs, want_eta, kept_eta, 6, -5.0, "overlapping glass and water");
     free(img);
     kdrt_camera_release(c);
     kdrt_tree_release(t);
@@ -1635,6 +1679,7 @@ int main(void)
         cmocka_unit_test(test_mirror),
         cmocka_unit_test(test_refraction_slab),
         cmocka_unit_test(test_nested_media),
+        cmocka_unit_test(test_overlapping_media),
         cmocka_unit_test(test_total_internal_reflection),
         cmocka_unit_test(test_determinism_threads_schedules),
         cmocka_unit_test(test_tiles_match_full_frame),

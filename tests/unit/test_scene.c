@@ -306,6 +306,10 @@ static void test_lights(void **state)
     assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
     assert_non_null(strstr(kdrt_last_error(), "no area"));
     bad.edge_v[0] = 0.0f;
+    bad.edge_v[2] = 1e-30f;
+    bad.edge_u[0] = 1e-30f;   /* a nonzero cross product in double, 0 in float: no area */
+    assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_ERR_INVALID_ARGUMENT);
+    bad.edge_u[0] = 1.0f;
     bad.edge_v[2] = 1.0f;
     assert_int_equal(kdrt_scene_add_light(s, &bad, NULL), KDRT_OK);
     assert_int_equal(kdrt_scene_remove_light(s, 2), KDRT_OK);
