@@ -52,7 +52,7 @@ FULL = {
     "load": (["bunny", "dragon", "sibenik", "showcase", "dragon-1600k"], ["-r", "10"]),
     "render": ["--threads-scenes", "bunny,showcase,dragon-1600k",
                "--size-scenes", "dragon,dragon-400k,dragon-1600k", "--size", "512",
-               "--runs", "5", "--warmup", "1"],
+               "--runs", "9", "--warmup", "1"],   # 9: the two-thread medians are the noisiest figures
     "accuracy": [("bunny", ["--size", "256", "--runs", "3"]),
                  ("showcase", ["--size", "128", "--runs", "3"])],
 }
