@@ -1,8 +1,8 @@
 /* progressive.h - the progressive frame of a render job (kdrt_job): grid levels, the cost
  * buffer, interpolation and the split of each level's work items into pieces of equal
  * predicted time (after the original design, thesis sec. 2.3-2.4 and 4.2). The threads live in
- * api/job.c; these functions are what one thread does with one work item (a row segment, a row
- * or a band of rows), plus the serial planning between phases.
+ * api/job.c; these functions are what one thread does with one work item (a block of 4 grid rows
+ * by up to 16 grid columns, a row or a band of rows), plus the serial planning between phases.
  *
  * Grid of level s (s a power of two): the columns X_s = {x : x % s == 0} u {w - 1} and the rows
  * Y_s = {y : y % s == 0} u {h - 1}; its pixels are X_s x Y_s. The last column and row are added
@@ -90,9 +90,9 @@ uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase 
  * first level); INTERP pieces equal row counts. */
 void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces);
 
-/* Do phase p for work item `item` of the plan: a segment of an image row (TRACE), an image row
- * (ADAPTIVE), a corner row (CORNERS) or a band of rows (INTERP, using scratch: 6 w floats of
- * the caller's own). Returns
+/* Do phase p for work item `item` of the plan: 4 grid rows by up to 16 grid columns (TRACE), an
+ * image row (ADAPTIVE), a corner row (CORNERS) or a band of rows (INTERP, using scratch: 6 w
+ * floats of the caller's own). Returns
  * false when *cancel became nonzero during it (it is then partly done; the frame is being
  * abandoned). Tracing reads the cancel flag every few pixels. */
 bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
