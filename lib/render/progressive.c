@@ -59,8 +59,8 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     f->piece_start = kdrt__malloc_array((size_t)pieces + 1, sizeof *f->piece_start);
     f->scratch = kdrt__malloc_array((size_t)pieces * w, 6 * sizeof *f->scratch);
     f->piece_capacity = pieces;
-    if (!f->row_cost || !f->row_traced || !f->rows || !f->gx || !f->gy || !f->pred || !f->ix0 || !f->ix1 || !f->fx ||
-        !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n) {
+    if (!f->row_cost || !f->row_traced || !f->rows || !f->gx || !f->gy || !f->pred || !f->ix0 || !f->ix1 ||
+        !f->fx || !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n) {
         f->piece_capacity = 0;   /* never reuse a partly allocated set */
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
     }
