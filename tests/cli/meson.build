@@ -3,6 +3,10 @@
 make_golden = executable('make_golden', '../golden/make_golden.c',
   dependencies: [kdrt_internal_dep],
   include_directories: [inc_public, inc_lib])
+test('golden-repro', find_program('sh'),
+  args: [files('test_golden_repro.sh'), make_golden, meson.project_source_root() / 'tests' / 'golden',
+         scenes_dir / 'cornell-box' / 'CornellBox-Original.obj'],
+  suite: 'cli', env: test_env, timeout: 120)
 
 test('format-slow', executable('test_format_slow', ['../unit/test_format.c', '../unit/testutil.c'],
     c_args: ['-DKDRT_FORMAT_SLOW'],

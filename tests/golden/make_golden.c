@@ -253,6 +253,11 @@ static uint8_t *saved_image(kdrt_scene *s, size_t *size)
     kdrt_build_options o;
     kdrt_build_options_init(&o);
     o.threads = 1;
+    /* The cost constants the committed files were written with (the defaults of the day), not
+     * today's defaults: regenerating must reproduce them byte for byte. */
+    o.cost_traversal = 1.0f;
+    o.cost_intersect = 1.5f;
+    o.empty_bonus = 0.2f;
     kdrt_tree *t = NULL;
     check(kdrt_tree_build(s, &o, &t));
     char path[1024];
@@ -504,6 +509,10 @@ int main(int argc, char **argv)
     EDIT("light-attenuation.kdtree", "KDRT_ERR_FORMAT", "R30 lights - light 0 attenuation 0 0 0", wrf32(find(&m, KDRT__SEC_LIGHTS)->data + 72, 0.0f));
     EDIT("light-material-range.kdtree", "KDRT_ERR_FORMAT", "R30 lights - triangle light 1 material 5 (2 materials)", wr32(find(&m, KDRT__SEC_LIGHTS)->data + 96 + 4, 5));
     EDIT("light-reserved.kdtree", "KDRT_ERR_FORMAT", "R30 lights - reserved byte 92 of light 0 = 1", find(&m, KDRT__SEC_LIGHTS)->data[92] = 1);
+    EDIT("light-spot-direction.kdtree", "KDRT_ERR_FORMAT", "R30 lights - light 0 made a spot (type 1) with direction 0 0 0",
+         (wr32(find(&m, KDRT__SEC_LIGHTS)->data, 1), wrf32(find(&m, KDRT__SEC_LIGHTS)->data + 24, 0.0f)));
+    EDIT("light-area-no-area.kdtree", "KDRT_ERR_FORMAT", "R30 lights - light 0 made an area light (type 2) with zero edges",
+         wr32(find(&m, KDRT__SEC_LIGHTS)->data, 2));
     EDIT("tri-data-mismatch.kdtree", "KDRT_ERR_FORMAT", "R31 triangle records - record 4 vertex 0 x moved by one ulp", {
         uint8_t *p = find(&m, KDRT__SEC_TRI_DATA)->data + 4 * 48;
         wr32(p, rd32(p) + 1);
