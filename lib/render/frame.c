@@ -71,7 +71,7 @@ static void block_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, uin
 }
 
 /* The grid points (i .. i+3) x (j .. j+3) of a tile (those inside it) as one packet of sixteen
- * camera rays (centre samples or corners): four 2 x 2 blocks, lanes 4 b .. 4 b + 3 block b. */
+ * camera rays (centre samples or corners), in the lanes of kdrt__block16_lane. */
 static void block16_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, uint32_t j, uint32_t tw,
                         uint32_t th, float *buf, kdrt__counters *counters)
 {
@@ -80,9 +80,7 @@ static void block16_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, u
     uint32_t di[16], dj[16];
     int lanes = 0;
     for (uint32_t k = 0; k < 16; k++) {
-        uint32_t b = k >> 2;
-        di[k] = 2 * (b & 1u) + (k & 1u);
-        dj[k] = 2 * (b >> 1) + ((k >> 1) & 1u);
+        kdrt__block16_lane(k, &di[k], &dj[k]);
         x[k] = (float)(gx0 + i + di[k]) + off;
         y[k] = (float)(gy0 + j + dj[k]) + off;
         if (i + di[k] < tw && j + dj[k] < th) lanes |= 1 << k;
@@ -185,20 +183,18 @@ kdrt_status kdrt__render_region(const kdrt__render_ctx *ctx, uint32_t x0, uint32
      * the object's half of the frame (E(2) 0.5-0.7 on bunny, showcase, dragon-1600k). */
     omp_set_schedule(omp_kind(o->schedule), o->chunk > 0 ? (int)o->chunk : 1);
 
-    progress pr = {o->progress, o->progress_user, 0, 0, 0.0, 0};
-    tiling tp = make_tiling(x0, y0, w, h, o->tile_size);
-    pr.total = (uint64_t)tp.nx * tp.ny;
-    if (o->aa_mode == KDRT_AA_ADAPTIVE) {
-        tiling tc = make_tiling(x0, y0, w + 1, h + 1, o->tile_size);
-        pr.total += (uint64_t)tc.nx * tc.ny;
-    }
+    const bool adaptive = o->aa_mode == KDRT_AA_ADAPTIVE;
+    const tiling tp = make_tiling(x0, y0, w, h, o->tile_size);            /* pixels */
+    const tiling tc = make_tiling(x0, y0, w + 1, h + 1, o->tile_size);    /* adaptive: corners */
+    const uint64_t tiles = (uint64_t)tp.nx * tp.ny + (adaptive ? (uint64_t)tc.nx * tc.ny : 0);
+    progress pr = {o->progress, o->progress_user, 0, tiles, 0.0, 0};
     kdrt_status s;
-    if (o->aa_mode == KDRT_AA_ADAPTIVE) {
+    if (adaptive) {
         float *corners = kdrt__malloc_array(((size_t)w + 1) * ((size_t)h + 1), 3 * sizeof(float));
         if (!corners) {
             s = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for %ux%u corner colours", w + 1, h + 1);
         } else {
-            pass pc1 = {ctx, PASS_CORNERS, make_tiling(x0, y0, w + 1, h + 1, o->tile_size), corners, NULL};
+            pass pc1 = {ctx, PASS_CORNERS, tc, corners, NULL};
             s = pass_run(&pc1, threads, pc, &pr);
             if (s == KDRT_OK) {
                 pass pc2 = {ctx, PASS_ADAPTIVE, tp, out, corners};

@@ -214,11 +214,7 @@ static void plan_trace_item(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t 
     f->rows[i] = r0;
     f->xa[i] = ca;
     f->xb[i] = cb;
-    f->pred[i] = pred;
-    for (uint32_t r = 0; r < KDRT__BLOCK; r++) {
-        f->item_cost[KDRT__BLOCK * i + r] = 0.0;
-        f->item_n[KDRT__BLOCK * i + r] = 0;
-    }
+    f->pred[i] = pred;   /* item_cost and item_n: written whole by trace_item */
 }
 
 void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
@@ -232,10 +228,9 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
          * bottom (an item: 4 grid rows by KDRT__ITEM_COLS = 16 grid columns). trace_item takes an
          * item's 4 x 4 blocks of grid points one packet each, like kdrt_render()'s 4 x 4 pixel
          * blocks: a piece (a run of items) stays in a compact image region, and its packets are
-         * compact. At
-         * spacing 1 the blocks are kdrt_render()'s own; rows or two-row strips as items made the
-         * job's packets span 16 x 1 or 11 x 2 pixels, and its per-pixel cost 1.2 times
-         * kdrt_render()'s (bench_progressive). */
+         * compact. At spacing 1 the blocks are kdrt_render()'s own; rows or two-row strips as
+         * items made the job's packets span 16 x 1 or 11 x 2 pixels, and its per-pixel cost 1.2
+         * times kdrt_render()'s (bench_progressive). */
         uint32_t s = p->spacing;
         f->gx_n = grid_list(w, s, f->gx);
         f->gy_n = grid_list(h, s, f->gy);
@@ -330,8 +325,9 @@ static uint32_t block_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, ui
 {
     uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], cb = f->xb[item], g = 0;
     for (uint32_t k = 0; k < 16; k++) {
-        uint32_t b = k >> 2;
-        uint32_t ci = c0 + 2 * (b & 1u) + (k & 1u), dj = 2 * (b >> 1) + ((k >> 1) & 1u);
+        uint32_t di, dj;
+        kdrt__block16_lane(k, &di, &dj);
+        uint32_t ci = c0 + di;
         if (ci >= cb || r0 + dj >= f->gy_n) continue;
         uint32_t px = f->gx[ci], py = f->gy[r0 + dj];
         if (!p->first && on_grid(px, f->w, s2) && on_grid(py, f->h, s2)) continue;

@@ -24,6 +24,16 @@ typedef struct kdrt__accel {
     int (*occluded16)(const void *ctx, const kdrt_ray *rays, int lanes);
 } kdrt__accel;
 
+/* The lane order of a packet of sixteen over a 4 x 4 block of grid points: its four 2 x 2
+ * sub-blocks in turn (lanes 4 b .. 4 b + 3 sub-block b), so that each group of four lanes is a
+ * compact 2 x 2 block. Lane k is at column di, row dj of the block. */
+static inline void kdrt__block16_lane(uint32_t k, uint32_t *di, uint32_t *dj)
+{
+    uint32_t b = k >> 2;
+    *di = 2 * (b & 1u) + (k & 1u);
+    *dj = 2 * (b >> 1) + ((k >> 1) & 1u);
+}
+
 /* Lanes set in a packet mask of up to 16 bits (__builtin_popcount is a libgcc call without
  * -mpopcnt). */
 static inline uint32_t kdrt__lane_count(int m)
