@@ -495,6 +495,44 @@ static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes,
  * (sh, weight, rng and rgb indexed by lane; only the lanes of `shaded` are read). Refraction
  * first, then reflection, each kind traced as one packet by trace4, and each lane's colour
  * updated in that order: a lane gets what it gets alone (trace() calls this for its one lane). */
+/* The medium a ray refracted at a surface of m travels in, from the current one cur, and eta =
+ * n1 / n2 there: entering m goes from cur into m (pushed as *inner); leaving m goes into the
+ * medium around it when m is the innermost, into cur when the path never entered m (a camera
+ * inside it), and, when m lies under media entered after it (overlapping objects), nowhere: the
+ * ray stays in the innermost medium (eta 1) and m leaves the stack (the media above it copied
+ * into popped, onto m's outer; with more than MEDIA_COPIES above it, m stays, a rare case). */
+static const medium *refracted_medium(const medium *cur, const kdrt_material *m, bool entering, medium *inner,
+                                      medium popped[MEDIA_COPIES], float *eta)
+{
+    float ior = m->ior > 0.0f ? m->ior : 1.0f;
+    if (entering) {
+        inner->m = m;
+        inner->ior = ior;
+        inner->outer = cur;
+        *eta = (cur ? cur->ior : 1.0f) / ior;
+        return inner;
+    }
+    int above = 0;
+    const medium *p = cur;
+    for (; p && p->m != m; p = p->outer) above++;
+    if (!p) {
+        *eta = ior / (cur ? cur->ior : 1.0f);
+        return cur;
+    }
+    if (p == cur) {
+        *eta = ior / (cur->outer ? cur->outer->ior : 1.0f);
+        return cur->outer;
+    }
+    *eta = 1.0f;
+    if (above > MEDIA_COPIES) return cur;
+    const medium *q = cur;
+    for (int k = 0; k < above; k++, q = q->outer) {
+        popped[k] = *q;
+        popped[k].outer = k + 1 < above ? &popped[k + 1] : p->outer;
+    }
+    return &popped[0];
+}
+
 static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
                        const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
                        kdrt__counters *counters)
@@ -514,45 +552,8 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         if (!(transparency > 0.0f)) continue;
         w[i] = weight[i] * transparency * max3(m->transmission_filter);
         if (!(w[i] >= ctx->opt.min_contribution)) continue;
-        /* n1 / n2 from the media: entering m goes from the current medium into m; leaving m
-         * goes into the medium around it when m is the innermost, into the current one when
-         * the path never entered m (a camera inside it), and, when m lies under media entered
-         * after it (overlapping objects), nowhere: the ray stays in the innermost medium
-         * (eta 1) and m leaves the stack (the media above it are copied onto m's outer). */
-        float ior = m->ior > 0.0f ? m->ior : 1.0f, eta, t[3];
-        const medium *cur = med[i];
-        if (sf->entering) {
-            inner[i].m = m;
-            inner[i].ior = ior;
-            inner[i].outer = cur;
-            rmed[i] = &inner[i];
-            eta = (cur ? cur->ior : 1.0f) / ior;
-        } else {
-            int above = 0;
-            const medium *p = cur;
-            while (p && p->m != m) {
-                p = p->outer;
-                above++;
-            }
-            if (!p) {
-                rmed[i] = cur;
-                eta = ior / (cur ? cur->ior : 1.0f);
-            } else if (p == cur) {
-                rmed[i] = cur->outer;
-                eta = ior / (cur->outer ? cur->outer->ior : 1.0f);
-            } else {
-                eta = 1.0f;
-                rmed[i] = cur;   /* more than MEDIA_COPIES above m: m stays (a rare case) */
-                if (above <= MEDIA_COPIES) {
-                    const medium *q = cur;
-                    for (int k = 0; k < above; k++, q = q->outer) {
-                        popped[i][k] = *q;
-                        popped[i][k].outer = k + 1 < above ? &popped[i][k + 1] : p->outer;
-                    }
-                    rmed[i] = &popped[i][0];
-                }
-            }
-        }
+        float eta, t[3];
+        rmed[i] = refracted_medium(med[i], m, sf->entering, &inner[i], popped[i], &eta);
         bool ok = refract(sh[i].d, sf->n, eta, t);
         if (ok && kdrt__v3_dot(t, sf->ng) >= 0.0f) ok = refract(sh[i].d, sf->ng, eta, t);
         if (!ok) {
