@@ -153,10 +153,21 @@ static void phong_expect(const double p[3], const double o[3], const float lp[3]
     }
 }
 
-/* The plane y = 0 under one point light; with_material false: its triangles have no material
- * (the scene's default material shades them). */
-static kdrt_scene *plane_scene_of(const float lp[3], const float att[3], float intensity, float shininess,
-                                  bool with_material)
+/* A point light of colour LCOL at lp. */
+static kdrt_light plane_light(const float lp[3], const float att[3], float intensity)
+{
+    kdrt_light l;
+    kdrt_light_init(&l);
+    memcpy(l.position, lp, 12);
+    memcpy(l.color, LCOL, 12);
+    l.intensity = intensity;
+    memcpy(l.attenuation, att, 12);
+    return l;
+}
+
+/* The plane y = 0 (material KD, KS, shininess) under light l; with_material false: its
+ * triangles have no material (the scene's default material shades them). */
+static kdrt_scene *plane_scene_lit(const kdrt_light *l, float shininess, bool with_material)
 {
     kdrt_scene *s = new_scene();
     kdrt_material m;
@@ -166,14 +177,16 @@ static kdrt_scene *plane_scene_of(const float lp[3], const float att[3], float i
     m.shininess = shininess;
     uint32_t mat = with_material ? add_material(s, &m) : KDRT_INVALID_ID;
     add_rect(s, 1, 0.0f, -100, 100, -100, 100, 1, mat);
-    kdrt_light l;
-    kdrt_light_init(&l);
-    memcpy(l.position, lp, 12);
-    memcpy(l.color, LCOL, 12);
-    l.intensity = intensity;
-    memcpy(l.attenuation, att, 12);
-    assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+    assert_int_equal(kdrt_scene_add_light(s, l, NULL), KDRT_OK);
     return s;
+}
+
+/* The plane y = 0 under one point light. */
+static kdrt_scene *plane_scene_of(const float lp[3], const float att[3], float intensity, float shininess,
+                                  bool with_material)
+{
+    kdrt_light l = plane_light(lp, att, intensity);
+    return plane_scene_lit(&l, shininess, with_material);
 }
 
 static kdrt_scene *plane_scene(const float lp[3], const float att[3], float intensity, float shininess)
@@ -235,26 +248,14 @@ static void test_spot_plane(void **state)
     const float cone = 0.75f, expo = 3.0f, intensity = 2.0f, shin = 20.0f;
     const uint32_t w = 48, h = 36;
     for (int occluded = 0; occluded < 2; occluded++) {
-        kdrt_scene *s = new_scene();
-        kdrt_material m;
-        kdrt_material_init(&m);
-        memcpy(m.diffuse, KD, sizeof KD);
-        memcpy(m.specular, KS, sizeof KS);
-        m.shininess = shin;
-        add_rect(s, 1, 0.0f, -100, 100, -100, 100, 1, add_material(s, &m));
-        /* the occluder: a square at y = 1 below the light, x in [0.15, 0.55], z in [-0.4, 0] */
-        if (occluded) add_rect(s, 1, 1.0f, -0.4f, 0.0f, 0.15f, 0.55f, 1, KDRT_INVALID_ID);   /* z, then x */
-        kdrt_light l;
-        kdrt_light_init(&l);
+        kdrt_light l = plane_light(lp, att, intensity);
         l.type = KDRT_LIGHT_SPOT;
-        memcpy(l.position, lp, 12);
         memcpy(l.direction, axis, 12);
-        memcpy(l.color, LCOL, 12);
-        memcpy(l.attenuation, att, 12);
-        l.intensity = intensity;
         l.cone_angle = cone;
         l.spot_exponent = expo;
-        assert_int_equal(kdrt_scene_add_light(s, &l, NULL), KDRT_OK);
+        kdrt_scene *s = plane_scene_lit(&l, shin, true);
+        /* the occluder: a square at y = 1 below the light, x in [0.15, 0.55], z in [-0.4, 0] */
+        if (occluded) add_rect(s, 1, 1.0f, -0.4f, 0.0f, 0.15f, 0.55f, 1, KDRT_INVALID_ID);   /* z, then x */
         kdrt_tree *t = build(s);
         kdrt_camera *c = camera(0, 3, 3, 0, 0, 0, 60, w, h);
         kdrt_render_options o;
