@@ -226,11 +226,11 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
         /* Items in tile order: bands of 16 grid rows top to bottom, in each band tiles of 16 x
          * 16 grid points left to right, in each tile its four items of four grid rows top to
          * bottom (an item: 4 grid rows by KDRT__ITEM_COLS = 16 grid columns). trace_item takes an
-         * item's 4 x 4 blocks of grid points one packet each, like kdrt_render()'s 4 x 4 pixel
-         * blocks: a piece (a run of items) stays in a compact image region, and its packets are
-         * compact. At spacing 1 the blocks are kdrt_render()'s own; rows or two-row strips as
-         * items made the job's packets span 16 x 1 or 11 x 2 pixels, and its per-pixel cost 1.2
-         * times kdrt_render()'s (bench_progressive). */
+         * item's new points sixteen at a time, quad column by quad column (item_pixels): a
+         * piece (a run of items) stays in a compact image region, and its packets are compact.
+         * At spacing 1 the first level's packets are kdrt_render()'s 4 x 4 blocks. Rows or
+         * two-row strips as items made the job's packets span 16 x 1 or 11 x 2 pixels, and its
+         * per-pixel cost 1.2 times kdrt_render()'s (bench_progressive). */
         uint32_t s = p->spacing;
         f->gx_n = grid_list(w, s, f->gx);
         f->gy_n = grid_list(h, s, f->gy);
@@ -271,8 +271,8 @@ static bool cancelled(const int32_t *cancel)
     return __atomic_load_n(cancel, __ATOMIC_RELAXED) != 0;
 }
 
-/* Pixels timed together: the new pixels of one 4 x 4 block of grid points (16 at the first
- * level, 12 at the others), one clock read per block instead of per pixel. A clock_gettime costs
+/* Pixels timed together: a run of sixteen of an item's new pixels (item_pixels), one clock
+ * read per run instead of per pixel. A clock_gettime costs
  * about 23 ns here (vDSO, tsc clock source), a showcase pixel about 150 ns, so timing every
  * pixel alone was a 10-15 % overhead on the frame; per group of 8 it was under 2 %. Each pixel
  * of a group gets the group's mean cost: the cost buffer is then exact per row and per group,
@@ -316,26 +316,31 @@ static void trace_packet(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const
     }
 }
 
-/* The new pixels of the 4 x 4 block of grid points from grid column c0 and grid row r0 of item
- * `item`, in the lane order of kdrt_render()'s blocks (its four 2 x 2 sub-blocks in turn),
- * skipping the points of the previous level: into x, y and their rows in the block r. Returns
- * how many. */
-static uint32_t block_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t item, uint32_t c0,
-                             uint32_t *x, uint32_t *y, uint32_t *r)
+/* The new pixels of item `item` (grid rows r0 .. r0 + 3, grid columns xa .. xb - 1), skipping
+ * the points of the previous level, in packet order: 2 x 2 quads of grid points, column of
+ * quads by column of quads (top quad, then bottom quad), each quad's points in the lane order of
+ * kdrt_render()'s 2 x 2 groups. Cut into runs of sixteen, this makes every packet but an item's
+ * last one full: at the first level a run is a 4 x 4 block, kdrt_render()'s own packet; at the
+ * others, where a quad has three new points, a run covers 5 1/3 quads (about 6 x 4 grid points).
+ * Packets of the 12 new points of each 4 x 4 block cost about as much as full ones (the walk is
+ * shared), which made the job's levels 1.3 - 1.5 times kdrt_render()'s cost per pixel. Into x, y
+ * and their rows in the item r; returns how many. */
+static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t item, uint32_t *x,
+                            uint32_t *y, uint32_t *r)
 {
-    uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], cb = f->xb[item], g = 0;
-    for (uint32_t k = 0; k < 16; k++) {
-        uint32_t di, dj;
-        kdrt__block16_lane(k, &di, &dj);
-        uint32_t ci = c0 + di;
-        if (ci >= cb || r0 + dj >= f->gy_n) continue;
-        uint32_t px = f->gx[ci], py = f->gy[r0 + dj];
-        if (!p->first && on_grid(px, f->w, s2) && on_grid(py, f->h, s2)) continue;
-        x[g] = px;
-        y[g] = py;
-        r[g] = dj;
-        g++;
-    }
+    uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
+    for (uint32_t qc = ca; qc < cb; qc += 2)
+        for (uint32_t qr = 0; qr < KDRT__BLOCK; qr += 2)
+            for (uint32_t k = 0; k < 4; k++) {
+                uint32_t ci = qc + (k & 1u), dj = qr + (k >> 1);
+                if (ci >= cb || r0 + dj >= f->gy_n) continue;
+                uint32_t px = f->gx[ci], py = f->gy[r0 + dj];
+                if (!p->first && on_grid(px, f->w, s2) && on_grid(py, f->h, s2)) continue;
+                x[g] = px;
+                y[g] = py;
+                r[g] = dj;
+                g++;
+            }
     return g;
 }
 
@@ -345,16 +350,16 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
     uint32_t w = f->w;
     double row_time[KDRT__BLOCK] = {0.0}, t = kdrt__now();
     uint32_t row_n[KDRT__BLOCK] = {0};
-    /* Each block's new pixels are traced as one packet and timed together. */
-    for (uint32_t c0 = f->xa[item]; c0 < f->xb[item]; c0 += KDRT__BLOCK) {
-        uint32_t gx[GROUP], gy[GROUP], gr[GROUP];
-        uint32_t g = block_pixels(f, p, item, c0, gx, gy, gr);
-        if (g == 0) continue;
+    uint32_t gx[KDRT__BLOCK * KDRT__ITEM_COLS], gy[KDRT__BLOCK * KDRT__ITEM_COLS], gr[KDRT__BLOCK * KDRT__ITEM_COLS];
+    uint32_t n = item_pixels(f, p, item, gx, gy, gr);
+    /* Each run of sixteen is traced as one packet and timed together. */
+    for (uint32_t i = 0; i < n; i += GROUP) {
+        uint32_t g = n - i < GROUP ? n - i : GROUP;
         if (cancelled(cancel)) return false;
-        trace_packet(ctx, f, gx, gy, g, counters);
+        trace_packet(ctx, f, gx + i, gy + i, g, counters);
         double t1 = kdrt__now();
         float per = (float)((t1 - t) / g);
-        for (uint32_t k = 0; k < g; k++) {
+        for (uint32_t k = i; k < i + g; k++) {
             f->cost[(size_t)gy[k] * w + gx[k]] = per;
             row_time[gr[k]] += per;
             row_n[gr[k]]++;

@@ -29,8 +29,8 @@ typedef struct kdrt__phase {
 } kdrt__phase;
 
 #define KDRT__MAX_PHASES 40
-#define KDRT__BLOCK 4u        /* TRACE: blocks of 4 x 4 grid points, each one packet */
-#define KDRT__ITEM_COLS 16u   /* TRACE work items: 4 grid rows by 16 grid columns (4 blocks) */
+#define KDRT__BLOCK 4u        /* TRACE: grid rows per work item */
+#define KDRT__ITEM_COLS 16u   /* TRACE work items: 4 grid rows by 16 grid columns */
 
 typedef struct kdrt__prog_frame {
     uint32_t w, h;
