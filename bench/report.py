@@ -183,6 +183,43 @@ def rays_section(docs, lines):
                         "shadow 2T", "leaks"], rows) + "\n")
 
 
+def progressive_table(doc, lines):
+    """bench_progressive's CPU-time comparison and its overhead-free estimate
+    (tests/bench/bench_progressive.c, bound_of): the job's CPU time if every level cost, per pixel,
+    what a one-shot render with the level's ray spacing costs."""
+    res = (doc.get("result") or {}).get("results") or []
+    if not res:
+        return
+    lines.append("Process CPU time of a whole job (no callback; with a callback every level is "
+                 "also interpolated) against the one-shot render, best of the runs. The "
+                 "overhead-free estimate prices each level's pixels at the one-shot CPU cost per "
+                 "pixel of an image with the level's ray spacing (1 thread, same view, less the "
+                 "cost of a 1 x 1 frame):\n")
+    rows = []
+    for r in res:
+        rows.append([r["scene"], "%dx%d" % (r["width"], r["height"]), r["threads"],
+                     fmt(r["oneshot_cpu_best_seconds"] * 1e3, 1),
+                     fmt(r["full_quality_cpu_best_seconds"] * 1e3, 1),
+                     fmt(r["full_over_oneshot_cpu_best"], 3),
+                     fmt(r["full_callback_over_oneshot_cpu_best"], 3),
+                     fmt(r.get("full_over_oneshot_bound"), 3) if r.get("full_over_oneshot_bound") else "–",
+                     fmt(r["first_image_seconds"] * 1e3, 2)])
+    lines.append(table(["scene", "size", "P", "one-shot CPU ms", "job CPU ms", "job / one-shot",
+                        "with callback / one-shot", "overhead-free estimate",
+                        "first image ms (median)"], rows) + "\n")
+    r0 = res[0]
+    if r0.get("levels") and "oneshot_cpu_ns_per_pixel" in r0["levels"][0]:
+        lines.append("CPU ns per pixel, job level (%s, %d thread%s) against a one-shot render with "
+                     "the same ray spacing:\n" % (r0["scene"], r0["threads"],
+                                                   "" if r0["threads"] == 1 else "s"))
+        rows = []
+        for lv in r0["levels"]:
+            job_ns = lv["cpu_seconds"] * 1e9 / lv["pixels"] if lv["pixels"] else 0.0
+            rows.append([lv["spacing"], lv["pixels"], fmt(job_ns, 0),
+                         fmt(lv["oneshot_cpu_ns_per_pixel"], 0)])
+        lines.append(table(["spacing", "pixels", "job ns/px", "one-shot ns/px"], rows) + "\n")
+
+
 def render_sections(docs, lines):
     rd = docs.get("render")
     if not rd:
@@ -389,6 +426,7 @@ def generate(outdir, imgdir, mdpath, notes):
         lines.append("### bench_progressive\n")
         lines.append("From " + provenance(docs["progressive"]) + "; raw JSON in "
                      "`bench/results/progressive.json`.\n")
+        progressive_table(docs["progressive"], lines)
     lines.append("Charts: " + ", ".join("`%s`" % os.path.relpath(v, os.path.dirname(mdpath))
                                         for v in charts.values() if v) + ".\n")
     lines.append(END)

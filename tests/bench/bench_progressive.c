@@ -8,7 +8,9 @@
  * time from a kdrt_job_restart() call with a moved camera, made at a random moment of a running
  * frame, until the new frame's coarse image is reported (median and p99 of --changes samples).
  * Targets (issue 6): first image <= 5 ms at 512x512, full quality <= 1.10 x one-shot, latency
- * <= 10 ms on the showcase scene.
+ * <= 10 ms on the showcase scene. Beside the ratio it prints an estimate of it for a job without
+ * overheads (bound_of): the CPU time the job would take if each level cost what a one-shot
+ * render of its ray spacing costs per pixel.
  *
  * On a shared, loaded machine wall-clock times mostly measure preemption, so the full frame is
  * also compared in CPU time: getrusage(RUSAGE_SELF) around kdrt_render() and around a job's
@@ -176,6 +178,8 @@ typedef struct result {
     double lat_restart_median, lat_restart_p99;   /* of the kdrt_job_restart() call alone */
     double lat_frame_median, lat_frame_p99;       /* launch -> first report (progress->seconds) */
     int lat_samples;
+    double bound_ns[KDRT_JOB_MAX_LEVELS];     /* one-shot CPU ns per pixel at the level's spacing */
+    double bound;                             /* overhead-free job / one-shot (see bound_of) */
 } result;
 
 static kdrt_status load(const char *path, kdrt_tree **tree, double *seconds)
@@ -355,17 +359,63 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
     return 0;
 }
 
+/* best CPU seconds of `runs` one-thread one-shot renders of the view at lw x lh */
+static int oneshot_cpu(kdrt_tree *tree, uint32_t lw, uint32_t lh, int runs, double *best)
+{
+    kdrt_render_options o;
+    kdrt_render_options_init(&o);
+    o.threads = 1;
+    kdrt_camera *cam = fit_camera(tree, lw, lh);
+    float *img = malloc((size_t)lw * lh * 3 * sizeof(float));
+    *best = INFINITY;
+    for (int i = 0; cam && img && i < runs; i++) {
+        double c0 = cpu_now();
+        if (kdrt_render(tree, cam, &o, img, NULL) != KDRT_OK) break;
+        double c = cpu_now() - c0;
+        *best = c < *best ? c : *best;
+    }
+    free(img);
+    kdrt_camera_release(cam);
+    return isfinite(*best) ? 0 : 1;
+}
+
+/* What the job's CPU time would be, against the one-shot's, without any overhead of its own:
+ * each level's pixels at the CPU cost per pixel of a one-shot kdrt_render() (one thread, the
+ * same view) of the image whose pixels are as far apart as the level's, ceil(w / s) x
+ * ceil(h / s), less the cost of a 1 x 1 render (the per-frame set-up, which would otherwise
+ * dominate the small images). Rays farther apart share less of the tree and of each packet's
+ * walk, so sparse levels cost more per pixel than the full image does: the estimate is above 1
+ * for scenes whose cost is in the tree walk. Best of `runs` per size. */
+static int bound_of(kdrt_tree *tree, uint32_t w, uint32_t h, int runs, result *r)
+{
+    double fixed, total = 0.0, full = 0.0;
+    if (oneshot_cpu(tree, 1, 1, runs, &fixed) != 0) return 1;
+    for (uint32_t l = 0; l < r->levels; l++) {
+        uint32_t s = r->spacing[l], lw = (w + s - 1) / s, lh = (h + s - 1) / s;
+        double best;
+        if (oneshot_cpu(tree, lw, lh, runs, &best) != 0) return 1;
+        best = best > fixed ? best - fixed : 0.0;
+        r->bound_ns[l] = best / ((double)lw * lh) * 1e9;
+        total += (double)r->pixels[l] * r->bound_ns[l];
+        if (s == 1) full = (double)w * h * r->bound_ns[l];
+    }
+    r->bound = full > 0.0 ? total / full : NAN;
+    return 0;
+}
+
 static void print_table(const char *name, uint32_t w, uint32_t h, const result *r)
 {
     printf("\n%s, %ux%u, %d thread%s (load average %.2f): one-shot kdrt_render %.1f ms wall, %.1f ms CPU\n",
            name, w, h, r->threads, r->threads == 1 ? "" : "s", r->load, r->oneshot * 1e3, r->cpu_oneshot * 1e3);
-    printf("  level spacing   pixels     rays    time ms  x one-shot  CPU ms  CPU ns/px  balance   MAE bilin  PSNR bilin   MAE thesis  PSNR thesis\n");
+    printf("  level spacing   pixels     rays    time ms  x one-shot  CPU ms  CPU ns/px  one-shot ns/px  balance   MAE bilin  PSNR bilin   MAE thesis  PSNR thesis\n");
     for (uint32_t l = 0; l < r->levels; l++)
-        printf("  %5u %7u %8llu %8llu %10.2f %11.3f %7.2f %10.0f %8.3f %11.5f %11.2f %12.5f %12.2f\n", l,
+        printf("  %5u %7u %8llu %8llu %10.2f %11.3f %7.2f %10.0f %15.0f %8.3f %11.5f %11.2f %12.5f %12.2f\n", l,
                r->spacing[l], (unsigned long long)r->pixels[l], (unsigned long long)r->rays[l],
                r->level_time[l] * 1e3, r->level_time[l] / r->oneshot, r->level_cpu[l] * 1e3,
-               r->pixels[l] ? r->level_cpu[l] * 1e9 / (double)r->pixels[l] : 0.0, r->balance[l],
-               r->mae[0][l], r->psnr[0][l], r->mae[1][l], r->psnr[1][l]);
+               r->pixels[l] ? r->level_cpu[l] * 1e9 / (double)r->pixels[l] : 0.0, r->bound_ns[l],
+               r->balance[l], r->mae[0][l], r->psnr[0][l], r->mae[1][l], r->psnr[1][l]);
+    printf("  overhead-free estimate (each level's pixels at the CPU cost per pixel of a one-shot render "
+           "with its ray spacing, column one-shot ns/px): %.3f x one-shot\n", r->bound);
     printf("  CPU time, process (getrusage), best / median of runs: one-shot %.1f / %.1f ms, job %.1f / %.1f ms "
            "= %.3f / %.3f x, job with a callback (all levels interpolated) %.1f / %.1f ms = %.3f / %.3f x\n",
            r->cpu_oneshot_best * 1e3, r->cpu_oneshot * 1e3, r->cpu_job_best * 1e3, r->cpu_job * 1e3,
@@ -398,7 +448,7 @@ static void print_json(const char *name, uint32_t w, uint32_t h, double load_s, 
            "\"full_quality_cpu_seconds\": %.6f, \"full_quality_cpu_best_seconds\": %.6f, "
            "\"full_quality_callback_cpu_seconds\": %.6f, \"full_quality_callback_cpu_best_seconds\": %.6f, "
            "\"full_over_oneshot_cpu\": %.4f, \"full_over_oneshot_cpu_best\": %.4f, "
-           "\"full_callback_over_oneshot_cpu_best\": %.4f, "
+           "\"full_callback_over_oneshot_cpu_best\": %.4f, \"full_over_oneshot_bound\": %.4f, "
            "\"latency\": {\"samples\": %d, \"median_seconds\": %.6f, "
            "\"p99_seconds\": %.6f, \"max_seconds\": %.6f, \"restart_call_median_seconds\": %.6f, "
            "\"restart_call_p99_seconds\": %.6f, \"launch_to_report_median_seconds\": %.6f, "
@@ -407,14 +457,14 @@ static void print_json(const char *name, uint32_t w, uint32_t h, double load_s, 
            r->level_time[r->levels - 1], r->level_time[r->levels - 1] / r->oneshot, r->oneshot_best, r->full_best,
            r->load, r->cpu_oneshot, r->cpu_oneshot_best, r->cpu_job, r->cpu_job_best, r->cpu_job_cb,
            r->cpu_job_cb_best, r->cpu_job / r->cpu_oneshot, r->cpu_job_best / r->cpu_oneshot_best,
-           r->cpu_job_cb_best / r->cpu_oneshot_best, r->lat_samples,
+           r->cpu_job_cb_best / r->cpu_oneshot_best, r->bound, r->lat_samples,
            r->lat_median, r->lat_p99, r->lat_max, r->lat_restart_median, r->lat_restart_p99,
            r->lat_frame_median, r->lat_frame_p99);
     for (uint32_t l = 0; l < r->levels; l++) {
         printf("%s{\"level\": %u, \"spacing\": %u, \"pixels\": %llu, \"rays\": %llu, \"seconds\": %.6f, "
-               "\"cpu_seconds\": %.6f, \"balance\": %.4f, \"mae_bilinear\": ", l ? ", " : "", l, r->spacing[l],
-               (unsigned long long)r->pixels[l], (unsigned long long)r->rays[l], r->level_time[l],
-               r->level_cpu[l], r->balance[l]);
+               "\"cpu_seconds\": %.6f, \"oneshot_cpu_ns_per_pixel\": %.2f, \"balance\": %.4f, \"mae_bilinear\": ",
+               l ? ", " : "", l, r->spacing[l], (unsigned long long)r->pixels[l], (unsigned long long)r->rays[l],
+               r->level_time[l], r->level_cpu[l], r->bound_ns[l], r->balance[l]);
         json_num(r->mae[0][l]);
         printf(", \"psnr_bilinear\": ");
         json_num(r->psnr[0][l]);
@@ -481,12 +531,26 @@ int main(int argc, char **argv)
         name = name ? name + 1 : scenes[s];
         kdrt_camera *cam = fit_camera(tree, w, h);
         if (!json) printf("\n== %s (loaded and built in %.1f s)\n", name, load_s);
+        result b;   /* the overhead-free estimate: measured once per scene, on the first thread count's levels */
+        memset(&b, 0, sizeof b);
+        b.bound = NAN;
+        bool have_bound = false;
         for (int t = 0; t < nthreads; t++) {
             result r;
             if (run_scene(tree, cam, thread_list[t], runs, changes, &r) != 0) {
                 fprintf(stderr, "bench_progressive: %s: %s\n", name, kdrt_last_error());
                 continue;
             }
+            if (!have_bound) {
+                b = r;
+                if (bound_of(tree, w, h, runs < 5 ? 5 : runs, &b) != 0) {
+                    fprintf(stderr, "bench_progressive: %s: %s\n", name, kdrt_last_error());
+                    b.bound = NAN;
+                }
+                have_bound = true;
+            }
+            memcpy(r.bound_ns, b.bound_ns, sizeof r.bound_ns);
+            r.bound = b.bound;
             if (json) print_json(name, w, h, load_s, &r, first);
             else print_table(name, w, h, &r);
             first = false;
