@@ -826,10 +826,14 @@ KDRT_API kdrt_status kdrt_image_write(const char *path, const float *rgb, uint32
  * position (weight 0.41 there), so images are blurrier and jump at traced pixels; bilinear has a
  * lower error at every level (tests/bench/bench_progressive.c measures both).
  *
- * Load balancing: each level's pixels, as strips of two rows in 16 x 16 tile order, are split into
- * threads * pieces_per_thread pieces of equal predicted time, the prediction being the cost
- * buffer of the previous level interpolated to the new pixels (the first level assumes a
- * uniform cost); worker threads take pieces in order. The per-level ratio of the busiest
+ * Load balancing: each level's new pixels, as work items of 4 grid rows by 16 grid columns in
+ * tile order, are split into threads * pieces_per_thread pieces by predicted time, the
+ * prediction being the cost buffer of the previous level interpolated to the new pixels (the
+ * first level assumes a uniform cost); worker threads take pieces in order. With one piece per
+ * thread the pieces are equal; with more (the default, 4), the first `threads` pieces share
+ * three quarters of the predicted time equally and the others the last quarter in halving
+ * sizes, so that threads finishing early take the small pieces and an error of the prediction
+ * does not leave a thread idle. The per-level ratio of the busiest
  * thread's tracing time (thread CPU time) to the mean is reported. A job without a callback
  * skips interpolating the levels (kdrt_job_copy_image() of a cancelled frame interpolates on
  * demand).
@@ -863,7 +867,7 @@ typedef struct kdrt_job_options {
     uint32_t grid_spacing;      /**< first level's spacing, a power of two in [1, 1024], default
                                      32; 1 renders the frame in one level (not progressive) */
     int32_t interpolation;      /**< kdrt_interpolation, default KDRT_INTERP_BILINEAR */
-    uint32_t pieces_per_thread; /**< pieces per worker thread and level, 1..64, default 1 */
+    uint32_t pieces_per_thread; /**< pieces per worker thread and level, 1..64, default 4 */
     uint32_t reserved;          /**< must be 0 */
 } kdrt_job_options;
 

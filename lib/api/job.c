@@ -110,7 +110,7 @@ void kdrt_job_options_init(kdrt_job_options *o)
     kdrt_render_options_init(&o->render);
     o->grid_spacing = 32;
     o->interpolation = KDRT_INTERP_BILINEAR;
-    o->pieces_per_thread = 1;
+    o->pieces_per_thread = 4;
 }
 
 /* The render part is checked exactly as kdrt_render() checks it, then the job's own fields. */
@@ -214,7 +214,7 @@ static void serial_step(kdrt_job *job)
     }
     if (job->phase + 1 < job->phase_count) {
         job->phase++;
-        kdrt__prog_plan(f, &job->phases[job->phase], pieces(job));
+        kdrt__prog_plan(f, &job->phases[job->phase], pieces(job), (uint32_t)job->thread_count);
         __atomic_store_n(&job->next_piece, 0, __ATOMIC_RELAXED);
     }
 }
@@ -445,7 +445,7 @@ static kdrt_status launch(kdrt_job *job)
         memset(&job->workers[i].counters, 0, sizeof job->workers[i].counters);
         job->workers[i].busy = 0.0;
     }
-    kdrt__prog_plan(&job->frame, &job->phases[0], pieces(job));
+    kdrt__prog_plan(&job->frame, &job->phases[0], pieces(job), (uint32_t)job->thread_count);
     __atomic_store_n(&job->next_piece, 0, __ATOMIC_RELAXED);
     __atomic_store_n(&job->cancel, 0, __ATOMIC_RELAXED);
     job->t_start = kdrt__now();

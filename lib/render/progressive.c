@@ -159,22 +159,42 @@ static double predicted_per_pixel(const kdrt__prog_frame *f, const kdrt__phase *
     return (1.0 - t) * row_mean(f, y0) + t * row_mean(f, y1);
 }
 
-static void split(kdrt__prog_frame *f, uint32_t pieces)
+/* Share of the predicted time that the pieces after the first `threads` take (when there are
+ * more pieces than threads), in halving sizes. */
+#define TAIL_SHARE 0.25
+
+static void split(kdrt__prog_frame *f, uint32_t pieces, uint32_t threads)
 {
     double total = 0.0;
     for (uint32_t i = 0; i < f->row_n; i++) total += f->pred[i];
     if (pieces < 1) pieces = 1;
     if (pieces > f->piece_capacity) pieces = f->piece_capacity;
+    if (threads < 1 || threads > pieces) threads = pieces;
     f->piece_n = pieces;
     f->predicted_total = total;
-    /* Piece k ends where the running predicted time first reaches (k+1)/pieces of the total
-     * (the design's MakeThreads, thesis fig. 27, but on whole rows of the level's own list, so a
-     * piece never starts off the grid: the cause of its appendix E holes is not possible here). */
-    uint32_t k = 0, i = 0;
-    double run = 0.0;
+    /* Piece k ends where the running predicted time first reaches the end of its share (the
+     * design's MakeThreads, thesis fig. 27, but on whole items of the level's own list, so a
+     * piece never starts off the grid: the cause of its appendix E holes is not possible here).
+     * With one piece per thread the shares are equal. With more, the first `threads` pieces
+     * share 1 - TAIL_SHARE of the time equally and the others TAIL_SHARE in halving sizes:
+     * threads take pieces in order, so one whose big piece was predicted too expensive takes
+     * the small ones, and the last to finish waits for at most the smallest. Equal pieces
+     * leave a prediction error of a whole piece: bunny, 2 threads, the last level's busiest /
+     * mean thread CPU time was about 1.09 with two pieces and 1.03 with eight equal ones. */
+    uint32_t tail = pieces - threads;
+    const double r = 0.5, big = tail ? (1.0 - TAIL_SHARE) / threads : 1.0 / threads;
+    const double tail_sum = tail ? (1.0 - pow(r, (double)tail)) / (1.0 - r) : 1.0;
+    uint32_t i = 0;
+    double run = 0.0, end = 0.0, size = TAIL_SHARE / tail_sum;
     f->piece_start[0] = 0;
-    for (k = 1; k < pieces; k++) {
-        double target = total * (double)k / (double)pieces;
+    for (uint32_t k = 1; k < pieces; k++) {
+        if (k <= threads) {
+            end += big;
+        } else {
+            end += size;
+            size *= r;
+        }
+        double target = total * end;
         while (i < f->row_n && run + 0.5 * f->pred[i] < target) run += f->pred[i++];
         f->piece_start[k] = i;
     }
@@ -217,7 +237,7 @@ static void plan_trace_item(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t 
     f->pred[i] = pred;   /* item_cost and item_n: written whole by trace_item */
 }
 
-void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
+void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces, uint32_t threads)
 {
     uint32_t w = f->w, h = f->h;
     f->row_n = 0;
@@ -263,7 +283,7 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces)
         break;
     }
     }
-    split(f, pieces);
+    split(f, pieces, threads);
 }
 
 static bool cancelled(const int32_t *cancel)

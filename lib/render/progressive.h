@@ -1,6 +1,6 @@
 /* progressive.h - the progressive frame of a render job (kdrt_job): grid levels, the cost
- * buffer, interpolation and the split of each level's work items into pieces of equal
- * predicted time (after the original design, thesis sec. 2.3-2.4 and 4.2). The threads live in
+ * buffer, interpolation and the split of each level's work items into pieces by predicted
+ * time (after the original design, thesis sec. 2.3-2.4 and 4.2). The threads live in
  * api/job.c; these functions are what one thread does with one work item (a block of 4 grid rows
  * by up to 16 grid columns, a row or a band of rows), plus the serial planning between phases.
  *
@@ -46,7 +46,7 @@ typedef struct kdrt__prog_frame {
     size_t aa_capacity;
 
     /* Plan of the current phase: work items 0..row_n), split into pieces
-     * [piece_start[k], piece_start[k+1]) of about equal predicted time. TRACE: item i is the
+     * [piece_start[k], piece_start[k+1]) sized by predicted time (kdrt__prog_plan). TRACE: item i is the
      * grid rows gy[rows[i]] .. gy[rows[i] + 3] (those that exist) by the grid columns
      * gx[xa[i]] .. gx[xb[i] - 1], at most KDRT__ITEM_COLS of them. INTERP: the band of image rows
      * from rows[i]; CORNERS, ADAPTIVE: image row rows[i], whole. */
@@ -85,10 +85,12 @@ void kdrt__prog_frame_free(kdrt__prog_frame *f);
  * written to out (at most KDRT__MAX_PHASES). */
 uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase *out);
 
-/* Plan phase p into f->rows / f->piece_start with `pieces` pieces. TRACE pieces have equal
- * predicted time from the cost buffer of the previous level (uniform cost per pixel for the
- * first level); INTERP pieces equal row counts. */
-void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces);
+/* Plan phase p into f->rows / f->piece_start with `pieces` pieces for `threads` threads.
+ * Pieces are sized by predicted time: the cost buffer of the previous level for TRACE (uniform
+ * cost per pixel for the first level), row counts for INTERP. With one piece per thread the
+ * pieces are equal; with more, the first `threads` are equal and the rest, smaller and smaller,
+ * balance the prediction's error (see split). */
+void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces, uint32_t threads);
 
 /* Do phase p for work item `item` of the plan: 4 grid rows by up to 16 grid columns (TRACE), an
  * image row (ADAPTIVE), a corner row (CORNERS) or a band of rows (INTERP, using scratch: 6 w

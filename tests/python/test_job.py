@@ -116,7 +116,7 @@ def test_adaptive_aa_pass(tree, cam):
 
 def test_options_object(tree, cam):
     o = kdrt.JobOptions()
-    assert (o.grid_spacing, o.interpolation, o.pieces_per_thread) == (32, 0, 1)
+    assert (o.grid_spacing, o.interpolation, o.pieces_per_thread) == (32, 0, 4)
     assert o.render.max_depth == kdrt.RenderOptions().max_depth
     o = kdrt.JobOptions(render=kdrt.RenderOptions(max_depth=1), grid_spacing=8,
                         interpolation="thesis", threads=2, shadows=False)

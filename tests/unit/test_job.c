@@ -124,6 +124,48 @@ static void assert_image_equal(const kdrt_job *job, const float *ref, uint32_t w
 
 /* ---- options and arguments ---- */
 
+/* The split of a level into pieces (kdrt__prog_plan): with one piece per thread, equal
+ * predicted time; with more, the first `threads` equal and together three quarters, the rest
+ * smaller and smaller; always every item in exactly one piece, in order. A uniform first level
+ * of 512 x 512 (4096 items of equal predicted time) makes each share exact to one item. */
+static void test_piece_split(void **state)
+{
+    (void)state;
+    const uint32_t cases[][2] = {{2, 2}, {8, 2}, {4, 1}, {12, 3}, {64, 2}};
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        uint32_t pieces = cases[c][0], threads = cases[c][1];
+        kdrt__prog_frame f;
+        memset(&f, 0, sizeof f);
+        assert_int_equal(kdrt__prog_frame_reset(&f, 512, 512, pieces, false), KDRT_OK);
+        kdrt__phase p = {KDRT__PHASE_TRACE, 1, true};
+        kdrt__prog_plan(&f, &p, pieces, threads);
+        assert_int_equal(f.row_n, 4096);
+        assert_int_equal(f.piece_n, pieces);
+        assert_int_equal(f.piece_start[0], 0);
+        assert_int_equal(f.piece_start[pieces], f.row_n);
+        double item = f.pred[0], total = f.predicted_total;
+        assert_true(fabs(total - 4096.0 * item) < 1e-6 * total);
+        double prev = total;
+        for (uint32_t k = 0; k < pieces; k++) {
+            assert_true(f.piece_start[k] <= f.piece_start[k + 1]);
+            double share = 0.0;
+            for (uint32_t i = f.piece_start[k]; i < f.piece_start[k + 1]; i++) share += f.pred[i];
+            double want;
+            if (pieces == threads) want = total / threads;
+            else if (k < threads) want = 0.75 * total / threads;
+            else want = 0.25 * total * pow(0.5, k - threads) * 0.5 / (1.0 - pow(0.5, pieces - threads));
+            if (k + 1 < pieces) {
+                if (fabs(share - want) > 1.01 * item)
+                    fail_msg("%u pieces, %u threads: piece %u has %.0f items, want %.1f", pieces, threads, k,
+                             share / item, want / item);
+            }
+            if (k >= threads && k + 1 < pieces) assert_true(share <= prev + item);
+            prev = share;
+        }
+        kdrt__prog_frame_free(&f);
+    }
+}
+
 static void test_options(void **state)
 {
     (void)state;
@@ -131,7 +173,7 @@ static void test_options(void **state)
     kdrt_job_options_init(&o);
     assert_int_equal(o.grid_spacing, 32);
     assert_int_equal(o.interpolation, KDRT_INTERP_BILINEAR);
-    assert_int_equal(o.pieces_per_thread, 1);
+    assert_int_equal(o.pieces_per_thread, 4);
     assert_int_equal(o.render.threads, 0);
     assert_int_equal(o.render.aa_mode, KDRT_AA_OFF);
 
@@ -710,6 +752,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_options),
+        cmocka_unit_test(test_piece_split),
         cmocka_unit_test(test_levels_bilinear),
         cmocka_unit_test(test_levels_thesis),
         cmocka_unit_test(test_equals_render),
