@@ -359,7 +359,7 @@ typedef struct kdrt_build_options {
     void *progress_user;
 } kdrt_build_options;
 
-/** Fill o with the defaults: cost_traversal 1, cost_intersect 0.3, empty_bonus 0.1, max_depth 0
+/** Fill o with the defaults: cost_traversal 1, cost_intersect 0.25, empty_bonus 0.1, max_depth 0
  *  (automatic), min_leaf_size 0, threads 0, no progress callback. They were chosen by measuring
  *  ray throughput and SAH cost on bunny, dragon and sibenik (figures in lib/api/tree.c). @since 0.1 */
 KDRT_API void kdrt_build_options_init(kdrt_build_options *o);
@@ -385,7 +385,13 @@ typedef struct kdrt_tree_stats {
     uint64_t leaf_count;
     uint64_t empty_leaf_count;
     uint64_t triangle_refs;       /**< entries in the leaf lists (after clipping) */
-    uint64_t bytes;               /**< nodes + leaf lists + triangle data */
+    uint64_t bytes;               /**< memory the tree's arrays take: 8 per node and 40 per leaf
+                                       list entry (the leaves' triangles, copied leaf by leaf in
+                                       the layout the traversal reads); a loaded tree adds its
+                                       file's leaf lists and triangle records (4 per entry, 48 per
+                                       triangle), which it keeps mapped. The file's own figure
+                                       (kdrt_tree_file_info()) counts nodes, leaf lists and
+                                       triangle records. */
     uint32_t max_depth;
     uint32_t reserved;
     double average_leaf_depth;

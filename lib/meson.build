@@ -4,7 +4,7 @@ kdrt_sources = files(
   'camera/camera.c',
   'core/status.c', 'core/util.c',
   'io/kdtree_file.c', 'io/mtl.c', 'io/obj.c', 'io/text.c',
-  'kdtree/build.c', 'kdtree/traverse.c', 'kdtree/triangle.c',
+  'kdtree/build.c', 'kdtree/traverse.c', 'kdtree/triangle.c', 'kdtree/leafrows.c',
   'render/frame.c', 'render/image.c', 'render/progressive.c', 'render/sample.c', 'render/shade.c',
   'scene/scene.c',
 )

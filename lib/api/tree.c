@@ -35,13 +35,29 @@
  * and on dragon-1600k, closest hit, 512^2 primary rays (a driver over kdrt_tree_intersect),
  * 2.93 / 2.85 / 2.70 / 2.54 Mrays/s for C_I 0.2 / 0.3 / 0.4 / 0.6. Scanned meshes like small
  * C_I, interiors (large triangles) larger ones; 0.3 is within 6% of the best on every scene
- * and builds smaller trees faster. Defaults: C_T = 1, C_I = 0.3, bonus 0.1. */
+ * and builds smaller trees faster.
+ *
+ * With the leaf rows (lib/kdtree/leafrows.c) a leaf costs less again, and C_I was measured once
+ * more: bench_embree_secondary --size 512 --runs 5 --builds 1 --threads-max 1 --brute 0
+ * --cost-intersect X (outside view for the meshes, --view inside for the interiors), the three
+ * values interleaved, twice; closest-hit ratio to Embree's rtcIntersect1 (best run of each),
+ * both passes, and bytes per triangle:
+ *
+ *   C_I            0.2                0.25               0.3
+ *   bunny          0.597/0.594  87    0.592/0.585  94    0.582/0.579 102
+ *   dragon         0.666/0.719  89    0.699/0.698  96    0.642/0.653 103
+ *   dragon-1600k   0.570/0.644  89    0.573/0.558  96    0.551/0.545 102
+ *   sibenik        0.681/0.628  77    0.678/0.683  83    0.685/0.681  88
+ *   sponza         0.647/0.634  95    0.656/0.656 104    0.648/0.652 112
+ *
+ * 0.25 is at least as fast as 0.3 everywhere, 6% less memory, and steadier than 0.2 (the
+ * interiors lose with 0.2). Defaults: C_T = 1, C_I = 0.25, bonus 0.1. */
 void kdrt_build_options_init(kdrt_build_options *o)
 {
     if (!o) return;
     memset(o, 0, sizeof *o);
     o->cost_traversal = 1.0f;
-    o->cost_intersect = 0.3f;
+    o->cost_intersect = 0.25f;
     o->empty_bonus = 0.1f;
     o->max_depth = 0;     /* automatic: 8 + 1.3 log2 N */
     o->min_leaf_size = 0; /* the SAH alone decides */

@@ -1017,6 +1017,17 @@ static kdrt_status make_tree(const kdrt__file_view *v, kdrt__file_map *map, cons
     kdrt__ref_inc(&map->refs);
     t->backing = map;
     t->backing_release = map_release;
+    if ((st = kdrt__leaf_rows_build(t, t->tris, true)) != KDRT_OK) {
+        kdrt__tree_free(t);
+        return st;
+    }
+    if (t->nodes_owned) {
+        /* leaf lists that shared entries, now one after the other: count them again */
+        kdrt__tree_compute_stats(t);
+    }
+    /* what this tree holds: the mapped arrays and the leaf rows */
+    t->stats.bytes = v->node_count * 8 + v->leaf_ref_count * 4 + v->triangle_count * 48 +
+                     (uint64_t)t->leaf_ref_count * 4 * KDRT__ROW_FLOATS + (t->nodes_owned ? v->node_count * 8 : 0);
     *out = t;
     return KDRT_OK;
 }
@@ -1192,7 +1203,9 @@ kdrt_status kdrt_tree_save(const kdrt_tree *tree, const char *path)
     wr64(stats + 8, ts->leaf_count);
     wr64(stats + 16, ts->empty_leaf_count);
     wr64(stats + 24, ts->triangle_refs);
-    wr64(stats + 32, ts->bytes);
+    /* the file's arrays, whatever the tree holds in memory (kdrt_tree_stats.bytes) */
+    wr64(stats + 32, (uint64_t)tree->node_count * 8 + (uint64_t)tree->leaf_ref_count * 4 +
+                         (uint64_t)tree->triangle_count * 48);
     wr32(stats + 40, ts->max_depth);
     wrf64(stats + 48, ts->average_leaf_depth);
     wrf64(stats + 56, ts->average_leaf_triangles);
@@ -1210,6 +1223,17 @@ kdrt_status kdrt_tree_save(const kdrt_tree *tree, const char *path)
     char *names = malloc(names_size ? names_size : 1);
     uint8_t *lights = kdrt__calloc_array(s->light_count, LIGHT_RECORD);
     uint8_t *head = NULL;
+    const kdrt__tri *tris = NULL;
+    kdrt__tri *tris_owned = NULL;
+    const uint32_t *refs = NULL;
+    uint32_t *refs_owned = NULL;
+    if ((st = kdrt__tree_tris(tree, &tris, &tris_owned)) != KDRT_OK ||
+        (st = kdrt__tree_refs(tree, &refs, &refs_owned)) != KDRT_OK) {
+        char msg[256];
+        snprintf(msg, sizeof msg, "%s", kdrt_last_error());
+        st = kdrt__fail(st, "%s: %s", path, msg);
+        goto done;
+    }
     if (!materials || !names || !lights) {
         st = kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "%s: out of memory", path);
         goto done;
@@ -1229,12 +1253,12 @@ kdrt_status kdrt_tree_save(const kdrt_tree *tree, const char *path)
     a.data[KDRT__SEC_STATS] = stats, a.size[KDRT__SEC_STATS] = STATS_SIZE;
     a.data[KDRT__SEC_BOUNDS] = bounds, a.size[KDRT__SEC_BOUNDS] = BOUNDS_SIZE;
     a.data[KDRT__SEC_SCENE_HASH] = hash, a.size[KDRT__SEC_SCENE_HASH] = HASH_SIZE;
-    a.data[KDRT__SEC_TRI_DATA] = tree->tris, a.size[KDRT__SEC_TRI_DATA] = (uint64_t)tree->triangle_count * 48;
+    a.data[KDRT__SEC_TRI_DATA] = tris, a.size[KDRT__SEC_TRI_DATA] = (uint64_t)tree->triangle_count * 48;
     a.data[KDRT__SEC_MATERIALS] = materials, a.size[KDRT__SEC_MATERIALS] = (uint64_t)s->material_count * MATERIAL_RECORD;
     a.data[KDRT__SEC_MATERIAL_NAMES] = names, a.size[KDRT__SEC_MATERIAL_NAMES] = names_size;
     a.data[KDRT__SEC_LIGHTS] = lights, a.size[KDRT__SEC_LIGHTS] = (uint64_t)s->light_count * LIGHT_RECORD;
     a.data[KDRT__SEC_NODES] = tree->nodes, a.size[KDRT__SEC_NODES] = (uint64_t)tree->node_count * 8;
-    a.data[KDRT__SEC_LEAF_REFS] = tree->leaf_refs, a.size[KDRT__SEC_LEAF_REFS] = (uint64_t)tree->leaf_ref_count * 4;
+    a.data[KDRT__SEC_LEAF_REFS] = refs, a.size[KDRT__SEC_LEAF_REFS] = (uint64_t)tree->leaf_ref_count * 4;
     out_section secs[KDRT__SEC_LAST];
     size_t count = 0;
     for (uint32_t t = 1; t <= KDRT__SEC_LAST; t++) {
@@ -1276,6 +1300,8 @@ kdrt_status kdrt_tree_save(const kdrt_tree *tree, const char *path)
     wr64(head + 56, header_checksum(head, (size_t)table_bytes));
     st = write_atomically(path, head, head_size, secs, count);
 done:
+    kdrt__aligned_free(tris_owned);
+    kdrt__aligned_free(refs_owned);
     free(head);
     free(materials);
     free(names);

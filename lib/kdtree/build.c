@@ -1342,6 +1342,12 @@ kdrt_status kdrt__tree_build(kdrt_scene *scene, const kdrt_build_options *option
     verts = NULL;
 
     tree->triangle_count = c.scene_tris;
+    /* the traversal reads the leaf rows; the records are the scene's vertices again */
+    if ((st = kdrt__leaf_rows_build(tree, tree->tris, false)) != KDRT_OK) goto done;
+    kdrt__aligned_free((void *)tree->tris);
+    kdrt__aligned_free((void *)tree->leaf_refs);
+    tree->tris = NULL;
+    tree->leaf_refs = NULL;
 
     for (int a = 0; a < 3; a++) {
         tree->bounds_min[a] = root.lo[a];
@@ -1460,8 +1466,9 @@ static void compute_stats(kdrt_tree *tree, int32_t threads_requested)
     memset(&st, 0, sizeof st);
     st.build_seconds = tree->stats.build_seconds;
     st.bytes = (uint64_t)tree->node_count * sizeof(kdrt__node) +
-               (uint64_t)tree->leaf_ref_count * sizeof(uint32_t) +
-               (uint64_t)tree->triangle_count * sizeof(kdrt__tri);
+               (tree->leaf_refs ? (uint64_t)tree->leaf_ref_count * sizeof(uint32_t) : 0) +
+               (tree->leaf_rows ? (uint64_t)tree->leaf_ref_count * KDRT__ROW_FLOATS * sizeof(float) : 0) +
+               (tree->tris ? (uint64_t)tree->triangle_count * sizeof(kdrt__tri) : 0);
     st.triangle_refs = tree->leaf_ref_count;
     if (tree->node_count > 0 && tree->nodes) {
         box vox;
@@ -1494,6 +1501,8 @@ void kdrt__tree_compute_stats(kdrt_tree *tree) { compute_stats(tree, 0); }
 void kdrt__tree_free(kdrt_tree *tree)
 {
     if (!tree) return;
+    kdrt__aligned_free((void *)tree->leaf_rows);
+    kdrt__aligned_free(tree->nodes_owned);
     if (tree->backing_release) {
         tree->backing_release(tree->backing);
     } else {

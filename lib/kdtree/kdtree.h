@@ -59,9 +59,16 @@ struct kdrt_tree {
     uint32_t node_count;
     const kdrt__node *nodes;    /* node 0 is the root */
     uint32_t leaf_ref_count;
-    const uint32_t *leaf_refs;  /* triangle indices of all leaves, leaf after leaf */
+    const uint32_t *leaf_refs;  /* triangle indices of all leaves, leaf after leaf, or NULL: a
+                                   built tree drops them once its leaf rows (which hold them too)
+                                   exist; kdrt__leaf_ids reads a leaf's from the rows */
     uint32_t triangle_count;
-    const kdrt__tri *tris;      /* triangle_count records */
+    const kdrt__tri *tris;      /* triangle_count records, or NULL: a built tree drops them once
+                                   its leaf rows exist (kdrt__tree_tris recomputes them) */
+    kdrt__node *nodes_owned;    /* a loaded tree's own copy of its nodes, or NULL (leafrows.c) */
+    const float *leaf_rows;     /* the leaves' triangles in rows (lib/kdtree/leafrows.c):
+                                   KDRT__ROW_FLOATS * leaf_ref_count + KDRT__ROW_PADDING floats,
+                                   always owned (kdrt__aligned_free) */
 
     kdrt_build_options options; /* as used for the build (callbacks cleared) */
     kdrt_tree_stats stats;
@@ -71,6 +78,32 @@ struct kdrt_tree {
     void *backing;
     void (*backing_release)(void *backing);
 };
+
+/* Leaf rows: per leaf of n triangles whose leaf_refs run starts at f, at float offset
+ * KDRT__ROW_FLOATS * f, nine rows of n vertex coordinates (ax ay az bx by bz cx cy cz) and one
+ * row of n triangle indices (uint32). */
+#define KDRT__ROW_FLOATS 10u
+#define KDRT__ROW_PADDING 4u
+
+/* The triangle indices of a leaf node, from the leaf rows. */
+static inline const uint32_t *kdrt__leaf_ids(const kdrt_tree *tree, const kdrt__node *leaf)
+{
+    return (const uint32_t *)(tree->leaf_rows + (size_t)KDRT__ROW_FLOATS * kdrt__node_index(leaf) +
+                              9u * leaf->word.prim_count);
+}
+
+/* The leaf_refs array: tree->leaf_refs (*owned = NULL) or, when the tree dropped it, a copy
+ * gathered from the leaf rows that the caller frees with kdrt__aligned_free(*owned). */
+kdrt_status kdrt__tree_refs(const kdrt_tree *tree, const uint32_t **refs, uint32_t **owned);
+
+/* Build tree->leaf_rows from the nodes, the leaf lists and the watertight records tris. With
+ * check_lists (a loaded tree), leaf lists that share entries are first given their own copy of
+ * the nodes (tree->nodes_owned), the leaf lists then being the rows'. */
+kdrt_status kdrt__leaf_rows_build(kdrt_tree *tree, const kdrt__tri *tris, bool check_lists);
+
+/* The tree's triangle records: tree->tris (*owned = NULL) or, when the tree dropped them, a fresh
+ * copy from the scene that the caller frees with kdrt__aligned_free(*owned). */
+kdrt_status kdrt__tree_tris(const kdrt_tree *tree, const kdrt__tri **tris, kdrt__tri **owned);
 
 /* Fill tris[0..n) from the scene (the intersection test's precomputation). */
 kdrt_status kdrt__tris_build(const kdrt_scene *scene, kdrt__tri **out);

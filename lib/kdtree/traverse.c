@@ -46,6 +46,13 @@
  * triangles at once with AVX (-march=native): +1-3%, not worth a second code path with
  * run-time dispatch; the sign bits in a register instead of a per-axis array (+1%, noise).
  *
+ * Leaves are read from the leaf rows (lib/kdtree/leafrows.c: per leaf, each vertex coordinate of
+ * its triangles in a row, then their indices), so four triangles are nine loads from one block
+ * instead of an index run, four records and two transposes (leaf4_rows; leaf4 over the index
+ * run and a record array stays for kdrt__intersect_with). Same hits bit for bit; dragon-1600k,
+ * 512^2 primary rays, one thread: 2.79 -> 3.17 Mrays/s at about the same instruction count, the
+ * shorter chain of cache misses.
+ *
  * Packets (traverse_packet below): four or sixteen rays walked together, each getting bit for bit its one-ray
  * hit. The renderer and the batch queries use them. On 512^2 primary rays in 2 x 2 pixel blocks,
  * one thread, same run (a driver over kdrt__intersect4, best of 3; the machine is noisy):
@@ -157,6 +164,26 @@ static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt
     return 1;
 }
 
+/* Record j of a leaf block of count triangles (leafrows.c). */
+static inline void row_record(const float *blk, uint32_t count, uint32_t j, kdrt__tri *t)
+{
+    for (uint32_t k = 0; k < 9; k++) t->data[k] = blk[k * count + j];
+    t->data[9] = t->data[10] = t->data[11] = 0.0f;
+}
+
+/* One triangle test against the closest hit so far; 1 (and the closest hit updated) on a hit. */
+static inline int tri_update(kdrt__tri_test test, const kdrt__tri *rec, uint32_t prim, const kdrt__wt_ray *r,
+                             float tnear, float *best_t, float *best_u, float *best_v, uint32_t *best_prim)
+{
+    float t, u, v;
+    if (!kdrt__tri_hit(test, rec, r, tnear, *best_t, &t, &u, &v)) return 0;
+    *best_t = t;
+    *best_u = u;
+    *best_v = v;
+    *best_prim = prim;
+    return 1;
+}
+
 #if KDRT__LEAF4
 /* The watertight test of triangle.h on up to four triangles of a leaf at once (SSE2, one
  * triangle per lane): the same float operations in the same order as kdrt__tri_hit_watertight,
@@ -231,51 +258,29 @@ static inline __attribute__((always_inline)) void decide4(__m128 U, __m128 V, __
     *exact = lanes & ~reject & ~common;
 }
 
-static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, const uint32_t *ids,
-                                                       uint32_t n, const kdrt__wt_ray *r, const wt4 *q,
-                                                       const int any, float tnear, float *best_t,
-                                                       float *best_u, float *best_v, uint32_t *best_prim)
+/* The lanes of four triangles that passed the inside test (pass) or need its exact decision
+ * (exact), finished in lane order against the closest t so far; rec[i] is lane i's record. */
+static inline __attribute__((always_inline)) int finish4(__m128 U, __m128 V, __m128 W, int pass, int exact,
+                                                         const uint32_t *ids, const kdrt__tri *const *rec,
+                                                         const kdrt__wt_ray *r, const int any, float tnear,
+                                                         float *best_t, float *best_u, float *best_v,
+                                                         uint32_t *best_prim)
 {
-    const float *p[4];
-    p[0] = tris[ids[0]].data;
-    p[1] = n > 1 ? tris[ids[1]].data : p[0];   /* lanes beyond n repeat triangle 0, masked off */
-    p[2] = n > 2 ? tris[ids[2]].data : p[0];
-    p[3] = n > 3 ? tris[ids[3]].data : p[0];
-    __m128 c[9];
-    c[0] = _mm_loadu_ps(p[0]);
-    c[1] = _mm_loadu_ps(p[1]);
-    c[2] = _mm_loadu_ps(p[2]);
-    c[3] = _mm_loadu_ps(p[3]);
-    _MM_TRANSPOSE4_PS(c[0], c[1], c[2], c[3]);   /* ax ay az bx */
-    c[4] = _mm_loadu_ps(p[0] + 4);
-    c[5] = _mm_loadu_ps(p[1] + 4);
-    c[6] = _mm_loadu_ps(p[2] + 4);
-    c[7] = _mm_loadu_ps(p[3] + 4);
-    _MM_TRANSPOSE4_PS(c[4], c[5], c[6], c[7]);   /* by bz cx cy */
-    c[8] = _mm_movelh_ps(_mm_unpacklo_ps(_mm_load_ss(p[0] + 8), _mm_load_ss(p[1] + 8)),
-                         _mm_unpacklo_ps(_mm_load_ss(p[2] + 8), _mm_load_ss(p[3] + 8)));   /* cz */
-    __m128 U, V, W;
-    edges4_kz(c, q, &U, &V, &W);
-    int pass, exact;
-    decide4(U, V, W, (1 << n) - 1, &pass, &exact);
-    int m = pass | exact;
-    if (KDRT__LIKELY(m == 0)) return 0;
     float Us[4], Vs[4], Ws[4];
     _mm_storeu_ps(Us, U);
     _mm_storeu_ps(Vs, V);
     _mm_storeu_ps(Ws, W);
     int found = 0;
-    while (m) {
+    for (int m = pass | exact; m; m &= m - 1) {
         const int i = __builtin_ctz((unsigned)m);
-        m &= m - 1;
         /* The closest hit so far met again in another leaf (perfect splits reference a triangle
          * in every cell it overlaps): the test would give the same t, u, v bit for bit, and
          * updating with them changes nothing, so skip it (its t, in double, is the costly part). */
         if (!any && ids[i] == *best_prim) continue;
         float t, u, v;
         const int h = (exact >> i) & 1
-                          ? kdrt__tri_hit_watertight(&tris[ids[i]], r, tnear, *best_t, &t, &u, &v)
-                          : kdrt__tri_watertight_finish(p[i], r, Us[i], Vs[i], Ws[i], tnear, *best_t, &t, &u, &v);
+                          ? kdrt__tri_hit_watertight(rec[i], r, tnear, *best_t, &t, &u, &v)
+                          : kdrt__tri_watertight_finish(rec[i]->data, r, Us[i], Vs[i], Ws[i], tnear, *best_t, &t, &u, &v);
         if (h) {
             if (any) return 1;
             *best_t = t;
@@ -286,6 +291,60 @@ static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, co
         }
     }
     return found;
+}
+
+/* Records and indices of a leaf given as a leaf_refs run and a record array. */
+static inline __attribute__((always_inline)) int leaf4(const kdrt__tri *tris, const uint32_t *ids,
+                                                       uint32_t n, const kdrt__wt_ray *r, const wt4 *q,
+                                                       const int any, float tnear, float *best_t,
+                                                       float *best_u, float *best_v, uint32_t *best_prim)
+{
+    const kdrt__tri *p[4];
+    p[0] = &tris[ids[0]];
+    p[1] = n > 1 ? &tris[ids[1]] : p[0];   /* lanes beyond n repeat triangle 0, masked off */
+    p[2] = n > 2 ? &tris[ids[2]] : p[0];
+    p[3] = n > 3 ? &tris[ids[3]] : p[0];
+    __m128 c[9];
+    c[0] = _mm_loadu_ps(p[0]->data);
+    c[1] = _mm_loadu_ps(p[1]->data);
+    c[2] = _mm_loadu_ps(p[2]->data);
+    c[3] = _mm_loadu_ps(p[3]->data);
+    _MM_TRANSPOSE4_PS(c[0], c[1], c[2], c[3]);   /* ax ay az bx */
+    c[4] = _mm_loadu_ps(p[0]->data + 4);
+    c[5] = _mm_loadu_ps(p[1]->data + 4);
+    c[6] = _mm_loadu_ps(p[2]->data + 4);
+    c[7] = _mm_loadu_ps(p[3]->data + 4);
+    _MM_TRANSPOSE4_PS(c[4], c[5], c[6], c[7]);   /* by bz cx cy */
+    c[8] = _mm_movelh_ps(_mm_unpacklo_ps(_mm_load_ss(p[0]->data + 8), _mm_load_ss(p[1]->data + 8)),
+                         _mm_unpacklo_ps(_mm_load_ss(p[2]->data + 8), _mm_load_ss(p[3]->data + 8)));   /* cz */
+    __m128 U, V, W;
+    edges4_kz(c, q, &U, &V, &W);
+    int pass, exact;
+    decide4(U, V, W, (1 << n) - 1, &pass, &exact);
+    if (KDRT__LIKELY((pass | exact) == 0)) return 0;
+    return finish4(U, V, W, pass, exact, ids, p, r, any, tnear, best_t, best_u, best_v, best_prim);
+}
+
+/* Triangles i .. i+3 (those below count) of a leaf block: nine loads, no transposes. */
+static inline __attribute__((always_inline)) int leaf4_rows(const float *blk, uint32_t count, uint32_t i,
+                                                            const kdrt__wt_ray *r, const wt4 *q, const int any,
+                                                            float tnear, float *best_t, float *best_u,
+                                                            float *best_v, uint32_t *best_prim)
+{
+    const uint32_t n = count - i < 4 ? count - i : 4;
+    __m128 c[9];
+    for (uint32_t k = 0; k < 9; k++) c[k] = _mm_loadu_ps(blk + k * count + i);
+    __m128 U, V, W;
+    edges4_kz(c, q, &U, &V, &W);
+    int pass, exact;
+    decide4(U, V, W, (1 << n) - 1, &pass, &exact);
+    const int m = pass | exact;
+    if (KDRT__LIKELY(m == 0)) return 0;
+    kdrt__tri tmp[4];
+    const kdrt__tri *rec[4] = {&tmp[0], &tmp[1], &tmp[2], &tmp[3]};
+    for (int l = m; l; l &= l - 1) row_record(blk, count, i + (uint32_t)__builtin_ctz((unsigned)l), &tmp[__builtin_ctz((unsigned)l)]);
+    return finish4(U, V, W, pass, exact, (const uint32_t *)(blk + 9 * count) + i, rec, r, any, tnear, best_t,
+                   best_u, best_v, best_prim);
 }
 #endif
 
@@ -315,7 +374,7 @@ static inline void wt4_lanes(wt4 *p, const wt4 *q, int valid)
     p->kz = q[__builtin_ctz((unsigned)valid)].kz;
 }
 
-static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tris, const uint32_t *ids,
+static inline __attribute__((always_inline)) int leaf_rays4(const float *blk,
                                                             uint32_t count, const kdrt__wt_ray *tr,
                                                             const wt4 *qp, int m, const int any,
                                                             const kdrt_ray *rays, float *best_t,
@@ -323,20 +382,10 @@ static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tri
                                                             uint32_t *best_prim)
 {
     int found = 0;
+    const uint32_t *ids = (const uint32_t *)(blk + 9 * count);
     for (uint32_t j = 0; j < count && m; j++) {
-        const float *p = tris[ids[j]].data;
         __m128 c[9];
-        /* three loads and a shuffle per coordinate (ax ay az bx | by bz cx cy | cz -) */
-        const __m128 r0 = _mm_loadu_ps(p), r1 = _mm_loadu_ps(p + 4), r2 = _mm_load_ss(p + 8);
-        c[0] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(0, 0, 0, 0));
-        c[1] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(1, 1, 1, 1));
-        c[2] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(2, 2, 2, 2));
-        c[3] = _mm_shuffle_ps(r0, r0, _MM_SHUFFLE(3, 3, 3, 3));
-        c[4] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(0, 0, 0, 0));
-        c[5] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(1, 1, 1, 1));
-        c[6] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(2, 2, 2, 2));
-        c[7] = _mm_shuffle_ps(r1, r1, _MM_SHUFFLE(3, 3, 3, 3));
-        c[8] = _mm_shuffle_ps(r2, r2, _MM_SHUFFLE(0, 0, 0, 0));
+        for (uint32_t k = 0; k < 9; k++) c[k] = _mm_set1_ps(blk[k * count + j]);   /* a load and a shuffle */
         __m128 U, V, W;
         edges4_kz(c, qp, &U, &V, &W);
         int pass, exact;
@@ -347,14 +396,16 @@ static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tri
         _mm_storeu_ps(Us, U);
         _mm_storeu_ps(Vs, V);
         _mm_storeu_ps(Ws, W);
+        kdrt__tri rec;
+        row_record(blk, count, j, &rec);
         while (h) {
             const int l = __builtin_ctz((unsigned)h);
             h &= h - 1;
             if (!any && ids[j] == best_prim[l]) continue;   /* met again: see leaf4 */
             float t, u, v;
             const int hit = (exact >> l) & 1
-                                ? kdrt__tri_hit_watertight(&tris[ids[j]], &tr[l], rays[l].tnear, best_t[l], &t, &u, &v)
-                                : kdrt__tri_watertight_finish(p, &tr[l], Us[l], Vs[l], Ws[l], rays[l].tnear,
+                                ? kdrt__tri_hit_watertight(&rec, &tr[l], rays[l].tnear, best_t[l], &t, &u, &v)
+                                : kdrt__tri_watertight_finish(rec.data, &tr[l], Us[l], Vs[l], Ws[l], rays[l].tnear,
                                                               best_t[l], &t, &u, &v);
             if (!hit) continue;
             found |= 1 << l;
@@ -372,24 +423,32 @@ static inline __attribute__((always_inline)) int leaf_rays4(const kdrt__tri *tri
 }
 #endif
 
-/* Exhaustive loop over every triangle, used only if the tree is deeper than the stack. */
+/* Exhaustive loop over every triangle (tris) or every leaf entry (the leaf rows, tris NULL), used
+ * only if the tree is deeper than the stack. */
 static int brute_force(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test, int any,
                        const kdrt__wt_ray *r, float tnear, float tfar, kdrt_hit *hit)
 {
-    int found = 0;
-    for (uint32_t i = 0; i < tree->triangle_count; i++) {
-        float t, u, v;
-        if (kdrt__tri_hit(test, &tris[i], r, tnear, tfar, &t, &u, &v)) {
-            if (any) return 1;
-            found = 1;
-            tfar = t;
-            hit->t = t;
-            hit->u = u;
-            hit->v = v;
-            hit->prim = i;
+    uint32_t prim = KDRT_INVALID_ID;
+    if (tris) {
+        for (uint32_t i = 0; i < tree->triangle_count; i++)
+            if (tri_update(test, &tris[i], i, r, tnear, &tfar, &hit->u, &hit->v, &prim) && any) return 1;
+    } else {
+        for (uint32_t i = 0; i < tree->node_count; i++) {
+            const kdrt__node *nd = &tree->nodes[i];
+            if (!kdrt__node_is_leaf(nd)) continue;
+            const uint32_t count = nd->word.prim_count;
+            const float *blk = tree->leaf_rows + (size_t)KDRT__ROW_FLOATS * kdrt__node_index(nd);
+            const uint32_t *ids = (const uint32_t *)(blk + 9 * count);
+            for (uint32_t j = 0; j < count; j++) {
+                kdrt__tri rec;
+                row_record(blk, count, j, &rec);
+                if (tri_update(test, &rec, ids[j], r, tnear, &tfar, &hit->u, &hit->v, &prim) && any) return 1;
+            }
         }
     }
-    return found;
+    hit->t = tfar;
+    hit->prim = prim;
+    return prim != KDRT_INVALID_ID;
 }
 
 /* The walk, instantiated per (test, any) with constant arguments. */
@@ -401,7 +460,6 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
     if (!ray_setup_init(&s, tree, ray)) return 0;
     const float *org = s.tri_ray.org;
     const kdrt__node *nodes = tree->nodes;
-    const uint32_t *refs = tree->leaf_refs;
     stack_entry stack[KDRT__TRAVERSE_STACK];
     int sp = 0, overflow = 0;
     uint32_t idx = 0;
@@ -459,26 +517,35 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
         }
 
         const uint32_t count = n.word.prim_count;
-        const uint32_t *leaf = refs + (n.bits >> 2);
+        if (!tris) {   /* the leaf rows */
+            const float *blk = tree->leaf_rows + (size_t)KDRT__ROW_FLOATS * (n.bits >> 2);
 #if KDRT__LEAF4
-        if (test == KDRT__TRI_WATERTIGHT) {
-            for (uint32_t i = 0; i < count; i += 4) {
-                const uint32_t k = count - i < 4 ? count - i : 4;
-                if (leaf4(tris, leaf + i, k, &s.tri_ray, &q, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
+            for (uint32_t i = 0; i < count; i += 4)
+                if (leaf4_rows(blk, count, i, &s.tri_ray, &q, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
+                    return 1;
+#else
+            const uint32_t *ids = (const uint32_t *)(blk + 9 * count);
+            for (uint32_t i = 0; i < count; i++) {
+                kdrt__tri rec;
+                row_record(blk, count, i, &rec);
+                if (tri_update(test, &rec, ids[i], &s.tri_ray, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
                     return 1;
             }
-        } else
 #endif
-        for (uint32_t i = 0; i < count; i++) {
-            const uint32_t prim = leaf[i];
-            float t, u, v;
-            if (kdrt__tri_hit(test, &tris[prim], &s.tri_ray, tnear, best_t, &t, &u, &v)) {
-                if (any) return 1;
-                best_t = t;
-                best_u = u;
-                best_v = v;
-                best_prim = prim;
-            }
+        } else {
+            const uint32_t *leaf = kdrt__leaf_ids(tree, &n);
+#if KDRT__LEAF4
+            if (test == KDRT__TRI_WATERTIGHT) {
+                for (uint32_t i = 0; i < count; i += 4) {
+                    const uint32_t k = count - i < 4 ? count - i : 4;
+                    if (leaf4(tris, leaf + i, k, &s.tri_ray, &q, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
+                        return 1;
+                }
+            } else
+#endif
+            for (uint32_t i = 0; i < count; i++)
+                if (tri_update(test, &tris[leaf[i]], leaf[i], &s.tri_ray, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
+                    return 1;
         }
         /* Next subtree whose cell the ray enters no later than best_t. The closest hit point
          * lies in some cell whose interval contains its t <= best_t, so a subtree entered after
@@ -622,7 +689,6 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
                                                                  const int G, const kdrt_ray *rays,
                                                                  int lanes, kdrt_hit *hits)
 {
-    const kdrt__tri *tris = tree->tris;
     if (tree->node_count == 0 || tree->triangle_count == 0 || !lanes) return 0;
     group_setup gs[PACKET_GROUPS];
     int valid = 0;
@@ -665,7 +731,7 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
         else memset(&qp[g], 0, sizeof qp[g]);   /* unused */
     }
     const kdrt__node *nodes = tree->nodes;
-    const uint32_t *refs = tree->leaf_refs;
+    const float *rows = tree->leaf_rows;
     packet_entry stack[KDRT__TRAVERSE_STACK];
     int sp = 0, done = 0;   /* done: any-hit lanes that found their hit */
     uint32_t idx = 0;
@@ -752,12 +818,12 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
         }
 
         const uint32_t count = m ? n.word.prim_count : 0;   /* m == 0: n is not a leaf */
-        const uint32_t *leaf = m ? refs + (n.bits >> 2) : refs;
+        const float *blk = m ? rows + (size_t)KDRT__ROW_FLOATS * (n.bits >> 2) : rows;
         for (int g = 0; g < G && m; g++) {
             const int mg = (m >> (4 * g)) & 15, o = 4 * g;
             if (!mg) continue;
             if (same_kz[g] && (mg & (mg - 1))) {   /* two lanes or more */
-                const int h = leaf_rays4(tris, leaf, count, tr + o, &qp[g], mg, any, rays + o, best_t + o,
+                const int h = leaf_rays4(blk, count, tr + o, &qp[g], mg, any, rays + o, best_t + o,
                                          best_u + o, best_v + o, best_prim + o);
                 if (any && h) {
                     done |= h << o;
@@ -767,8 +833,7 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
             } else for (int lm = mg; lm; lm &= lm - 1) {
                 const int l = o + __builtin_ctz((unsigned)lm);
                 for (uint32_t i = 0; i < count; i += 4) {
-                    const uint32_t k = count - i < 4 ? count - i : 4;
-                    if (leaf4(tris, leaf + i, k, &tr[l], &q[l], any, rays[l].tnear, &best_t[l],
+                    if (leaf4_rows(blk, count, i, &tr[l], &q[l], any, rays[l].tnear, &best_t[l],
                               &best_u[l], &best_v[l], &best_prim[l]) && any) {
                         done |= 1 << l;
                         best_prim[l] = 0;   /* any hit: only "hit" matters */
@@ -830,19 +895,20 @@ static inline void set_miss(kdrt_hit *hit)
 
 int kdrt__intersect(const kdrt_tree *tree, const kdrt_ray *ray, kdrt_hit *hit)
 {
-    if (traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 0, ray, hit)) return 1;
+    if (traverse(tree, NULL, KDRT__TRI_DEFAULT, 0, ray, hit)) return 1;
     set_miss(hit);
     return 0;
 }
 
 int kdrt__occluded(const kdrt_tree *tree, const kdrt_ray *ray)
 {
-    return traverse(tree, tree->tris, KDRT__TRI_DEFAULT, 1, ray, NULL);
+    return traverse(tree, NULL, KDRT__TRI_DEFAULT, 1, ray, NULL);
 }
 
 int kdrt__intersect_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,
                          const kdrt_ray *ray, kdrt_hit *hit)
 {
+    if (!tris) test = KDRT__TRI_WATERTIGHT;   /* the rows hold watertight records */
     int found = test == KDRT__TRI_WALD ? traverse(tree, tris, KDRT__TRI_WALD, 0, ray, hit)
                                        : traverse(tree, tris, KDRT__TRI_WATERTIGHT, 0, ray, hit);
     if (!found) set_miss(hit);
@@ -852,6 +918,7 @@ int kdrt__intersect_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri
 int kdrt__occluded_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,
                         const kdrt_ray *ray)
 {
+    if (!tris) test = KDRT__TRI_WATERTIGHT;
     return test == KDRT__TRI_WALD ? traverse(tree, tris, KDRT__TRI_WALD, 1, ray, NULL)
                                   : traverse(tree, tris, KDRT__TRI_WATERTIGHT, 1, ray, NULL);
 }
@@ -868,7 +935,7 @@ static inline __attribute__((always_inline)) int group_hits(const kdrt_tree *tre
     if (found >= 0) return found;
     found = 0;
     for (int i = 0; i < 4; i++)
-        if ((lanes >> i) & 1 && traverse(tree, tree->tris, KDRT__TRI_DEFAULT, any, &rays[i], any ? NULL : &hits[i]))
+        if ((lanes >> i) & 1 && traverse(tree, NULL, KDRT__TRI_DEFAULT, any, &rays[i], any ? NULL : &hits[i]))
             found |= 1 << i;
     return found;
 }

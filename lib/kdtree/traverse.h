@@ -37,7 +37,9 @@ int kdrt__occluded16(const kdrt_tree *tree, const kdrt_ray *rays, int lanes);
 int kdrt__packet_walk(const kdrt_tree *tree, int any, int n, const kdrt_ray *rays, int lanes, kdrt_hit *hits);
 
 /* The same with a caller-supplied record array built by kdrt__tris_build_as(tree->scene, test),
- * so the benchmark and the tests can compare the triangle tests on one tree. */
+ * so the benchmark and the tests can compare the triangle tests on one tree. The leaves' triangle
+ * indices come from the leaf rows; tris NULL (watertight test only) reads the rows' own records,
+ * as kdrt__intersect does. */
 int kdrt__intersect_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,
                          const kdrt_ray *ray, kdrt_hit *hit);
 int kdrt__occluded_with(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_test test,

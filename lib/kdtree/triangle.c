@@ -19,8 +19,8 @@
  * faster on the interiors (large triangles, where its early t test rejects cheaply), but it leaks
  * 4-7% of rays aimed at shared vertices and edges; the watertight test leaks none (also none in
  * tests/unit/test_traverse.c on dragon, armadillo, a quantized icosphere and a cube). Neither
- * wins on both counts, and a leak is a visible hole, so the watertight test is the default;
- * KDRT_TRI_TEST_WALD switches at compile time.
+ * wins on both counts, and a leak is a visible hole, so the watertight test is the default (and,
+ * since the leaf rows of leafrows.c hold its records, the only test of the tree's own queries).
  *
  * t of the watertight test: the paper's T/det (scaled barycentric combination of the sheared z)
  * was off by up to 2.6e-3 relative on the large triangles of interiors seen from close by

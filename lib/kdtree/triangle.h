@@ -19,8 +19,8 @@
  *                         barycentrics, so rays through shared edges can miss both triangles.
  *
  * Measured with tests/bench/bench_rays: the watertight test is the default; see the comment
- * at the top of triangle.c for the figures. Define KDRT_TRI_TEST_WALD to make the
- * projection test the default instead.
+ * at the top of triangle.c for the figures. The projection test stays available to the
+ * benchmarks and tests through kdrt__intersect_with (traverse.h).
  *
  * The rounding arguments require that a*b - c*d is evaluated as two rounded products and a
  * rounded difference: files including this header must not let the compiler contract to FMA. */
@@ -43,11 +43,9 @@ typedef enum kdrt__tri_test {
     KDRT__TRI_WALD = 1
 } kdrt__tri_test;
 
-#ifdef KDRT_TRI_TEST_WALD
-#  define KDRT__TRI_DEFAULT KDRT__TRI_WALD
-#else
-#  define KDRT__TRI_DEFAULT KDRT__TRI_WATERTIGHT
-#endif
+/* The test of the tree's own queries. The leaf rows (leafrows.c) hold the watertight test's
+ * records (the vertices); the projection test is reached through kdrt__intersect_with. */
+#define KDRT__TRI_DEFAULT KDRT__TRI_WATERTIGHT
 
 /* Fill a triangle_count array of records for the given test (kdrt__tris_build in kdtree.h builds
  * KDRT__TRI_DEFAULT). *out is freed with kdrt__aligned_free. */

@@ -10,6 +10,7 @@
  *       --view V          outside (default): camera outside the box, the object fills the view;
  *                         inside: at the box centre, for interiors (sibenik, sponza)
  *       --zoom F          distance factor of the outside view (default 0.5)
+ *       --cost-intersect C  the tree's C_I (default: kdrt_build_options_init's)
  *       --brute N         budget of double-precision ray/triangle tests for judging the
  *                         disagreements (default 1e9; 0 = do not judge)
  *       --seed S          seed of the bounce directions (default 1)
@@ -70,6 +71,7 @@ static double now(void)
 typedef struct options {
     int size, runs, warmup, builds, threads_max, inside, embree, dump;
     float zoom;
+    float cost_intersect;   /* 0: the default */
     double brute;
     uint64_t seed;
 } options;
@@ -494,6 +496,7 @@ static int bench_scene(const char *path, const options *o)
     kdrt_build_options bo;
     kdrt_build_options_init(&bo);
     bo.threads = o->threads_max;
+    if (o->cost_intersect > 0.0f) bo.cost_intersect = o->cost_intersect;
     for (int b = 0; b < builds; b++) {
         kdrt_tree *t = NULL;
         t0 = now();
@@ -549,9 +552,11 @@ static int bench_scene(const char *path, const options *o)
            c.have_embree ? "true" : "false", em_version);
     printf("\"kdrt_build_threads\": %d, ", o->threads_max);
     json_array("kdrt_build_s", kd_build, builds, 1);
-    printf("\"kdrt_bytes\": %llu, \"kdrt_nodes\": %llu, \"kdrt_refs_per_triangle\": %.4f, \"kdrt_sah_cost\": %.4f, ",
+    printf("\"kdrt_bytes\": %llu, \"kdrt_nodes\": %llu, \"kdrt_refs_per_triangle\": %.4f, \"kdrt_sah_cost\": %.4f, "
+           "\"kdrt_cost_intersect\": %g, ",
            (unsigned long long)st.bytes, (unsigned long long)st.node_count,
-           (double)st.triangle_refs / (double)(info.triangle_count ? info.triangle_count : 1), st.sah_cost);
+           (double)st.triangle_refs / (double)(info.triangle_count ? info.triangle_count : 1), st.sah_cost,
+           (double)bo.cost_intersect);
     if (c.have_embree) {
         json_array("embree_build_s", em_build, builds, 1);
         long long buffers = (long long)(12 * info.vertex_count + 12 * info.triangle_count);
@@ -646,13 +651,13 @@ static int bench_scene(const char *path, const options *o)
 static void usage(void)
 {
     fprintf(stderr, "usage: bench_embree_secondary [--size N] [--runs N] [--warmup N] [--builds N] "
-                    "[--threads-max P] [--view outside|inside] [--zoom F] [--brute N] [--seed S] [--dump N] "
+                    "[--threads-max P] [--view outside|inside] [--zoom F] [--cost-intersect C] [--brute N] [--seed S] [--dump N] "
                     "[--no-embree] SCENE.obj ...\n");
 }
 
 int main(int argc, char **argv)
 {
-    options o = {512, 5, 1, 3, 2, 0, 1, 0, 0.5f, 1e9, 1};
+    options o = {512, 5, 1, 3, 2, 0, 1, 0, 0.5f, 0.0f, 1e9, 1};
     const char *files[256];
     int nfiles = 0, status = 0;
     for (int i = 1; i < argc; i++) {
@@ -665,6 +670,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--threads-max") && more) o.threads_max = atoi(argv[++i]);
         else if (!strcmp(a, "--view") && more) o.inside = !strcmp(argv[++i], "inside");
         else if (!strcmp(a, "--zoom") && more) o.zoom = (float)atof(argv[++i]);
+        else if (!strcmp(a, "--cost-intersect") && more) o.cost_intersect = (float)atof(argv[++i]);
         else if (!strcmp(a, "--brute") && more) o.brute = atof(argv[++i]);
         else if (!strcmp(a, "--seed") && more) o.seed = strtoull(argv[++i], NULL, 10);
         else if (!strcmp(a, "--dump") && more) o.dump = atoi(argv[++i]);

@@ -89,7 +89,7 @@ checks=$((checks + 1)); [ -e "$tmp/x.kdtree" ] && { echo "FAIL: output written a
 expect 0 "build the cube" -- "$kdbuild" "$tmp/cube.obj" -o "$tmp/cube.kdtree" --threads 1
 grep_in "$tmp/out" "12 triangles" "summary"
 checks=$((checks + 1)); [ -s "$tmp/err" ] && { echo "FAIL: stderr not empty off a terminal:"; cat "$tmp/err"; failures=$((failures + 1)); }
-expect 0 "build with -q" -- "$kdbuild" -q "$tmp/cube.obj" -o "$tmp/cube-q.kdtree" --cost-traversal 1 --cost-intersect 0.3 --empty-bonus 0.1 --min-leaf 0 --max-depth 0
+expect 0 "build with -q" -- "$kdbuild" -q "$tmp/cube.obj" -o "$tmp/cube-q.kdtree" --cost-traversal 1 --cost-intersect 0.25 --empty-bonus 0.1 --min-leaf 0 --max-depth 0
 checks=$((checks + 1)); [ -s "$tmp/out" ] || [ -s "$tmp/err" ] && { echo "FAIL: -q printed something"; failures=$((failures + 1)); }
 expect 0 "build with --json" -- "$kdbuild" --json "$tmp/cube.obj" --output="$tmp/cube-json.kdtree" --threads=2
 grep_in "$tmp/out" '"node_count"' "--json has the statistics"

@@ -344,6 +344,18 @@ int main(int argc, char **argv)
     set_tree(&hand, hn, 3, hr, 24, 2, 0, 1);
     emit("hand-tree.kdtree", "KDRT_OK", "valid - three hand-made nodes (root split x=0.5, two leaves)", &hand);
     {
+        /* The format lets leaves share list entries; the loader must not assume they tile. */
+        img m = clone(&cube_img);
+        uint8_t sn[3 * 8];
+        put_node(sn, 0, fbits(0.5f), node_inner(0, 1));
+        put_node(sn, 1, 12, node_leaf(0));
+        put_node(sn, 2, 12, node_leaf(0));
+        set_tree(&m, sn, 3, hr, 12, 2, 0, 1);
+        emit("leaf-lists-shared.kdtree", "KDRT_OK",
+             "valid - hand-tree.kdtree with both leaves on one list of the 12 triangles", &m);
+        drop(&m);
+    }
+    {
         img m = clone(&cube_img);
         m.minor = KDRT__FILE_MINOR + 1;
         uint8_t extra[100];

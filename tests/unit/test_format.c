@@ -125,13 +125,33 @@ static void assert_same_tree(const kdrt_tree *a, const kdrt_tree *b)
     assert_int_equal(a->leaf_ref_count, b->leaf_ref_count);
     assert_int_equal(a->triangle_count, b->triangle_count);
     assert_same_array(a->nodes, b->nodes, a->node_count * sizeof *a->nodes, "nodes");
-    assert_same_array(a->leaf_refs, b->leaf_refs, a->leaf_ref_count * 4, "leaf refs");
-    assert_same_array(a->tris, b->tris, a->triangle_count * sizeof *a->tris, "triangle records");
+    /* a built tree drops its leaf lists and records (they are in its leaf rows and its scene) */
+    const uint32_t *ra, *rb;
+    const kdrt__tri *ta, *tb;
+    uint32_t *ra_owned, *rb_owned;
+    kdrt__tri *ta_owned, *tb_owned;
+    assert_int_equal(kdrt__tree_refs(a, &ra, &ra_owned), KDRT_OK);
+    assert_int_equal(kdrt__tree_refs(b, &rb, &rb_owned), KDRT_OK);
+    assert_int_equal(kdrt__tree_tris(a, &ta, &ta_owned), KDRT_OK);
+    assert_int_equal(kdrt__tree_tris(b, &tb, &tb_owned), KDRT_OK);
+    assert_same_array(ra, rb, a->leaf_ref_count * 4, "leaf refs");
+    assert_same_array(ta, tb, a->triangle_count * sizeof *ta, "triangle records");
+    assert_same_array(a->leaf_rows, b->leaf_rows, a->leaf_ref_count * KDRT__ROW_FLOATS * sizeof(float), "leaf rows");
+    kdrt__aligned_free(ra_owned);
+    kdrt__aligned_free(rb_owned);
+    kdrt__aligned_free(ta_owned);
+    kdrt__aligned_free(tb_owned);
     assert_memory_equal(a->bounds_min, b->bounds_min, sizeof a->bounds_min);
     assert_memory_equal(a->bounds_max, b->bounds_max, sizeof a->bounds_max);
     kdrt_tree_stats sa = a->stats, sb = b->stats;
     assert_true(sb.build_seconds == 0.0);
     sa.build_seconds = 0.0;
+    /* bytes held: what each tree keeps in memory (a loaded tree also maps its records and lists) */
+    const uint64_t rows_bytes = (uint64_t)a->leaf_ref_count * KDRT__ROW_FLOATS * 4;
+    assert_int_equal(sb.bytes, (uint64_t)b->node_count * 8 + (uint64_t)b->leaf_ref_count * 4 +
+                                   (uint64_t)b->triangle_count * 48 + rows_bytes);
+    if (!a->tris) assert_int_equal(sa.bytes, (uint64_t)a->node_count * 8 + rows_bytes);
+    sa.bytes = sb.bytes;
     assert_memory_equal(&sa, &sb, sizeof sa);
     assert_true(a->options.cost_traversal == b->options.cost_traversal);
     assert_true(a->options.cost_intersect == b->options.cost_intersect);
@@ -470,6 +490,39 @@ static void test_golden_files(void **state)
     assert_true(valid >= 3);
 }
 
+/* Leaves whose lists share entries (allowed by the format, never written by the builder) trace
+ * as the same leaves with separate lists, and a re-saved copy has separate lists. */
+static void test_shared_leaf_lists(void **state)
+{
+    (void)state;
+    char a[1024], b[1024];
+    kdrt_tree *separate = NULL, *shared = NULL, *again = NULL;
+    assert_int_equal(kdrt_tree_load(kdrt_test_source_path("tests/golden/hand-tree.kdtree", a, sizeof a), &separate),
+                     KDRT_OK);
+    assert_int_equal(kdrt_tree_load(kdrt_test_source_path("tests/golden/leaf-lists-shared.kdtree", b, sizeof b), &shared),
+                     KDRT_OK);
+    assert_null(separate->nodes_owned);
+    assert_non_null(shared->nodes_owned);   /* its own nodes, lists one after the other */
+    assert_int_equal(shared->leaf_ref_count, 24);
+    assert_int_equal(shared->stats.triangle_refs, 24);
+    assert_same_hits(separate, shared, 4000);
+    const char *path = tmp_path("shared-resaved.kdtree");
+    if (kdrt_tree_save(shared, path) != KDRT_OK) fail_msg("save: %s", kdrt_last_error());
+    assert_int_equal(kdrt_tree_load(path, &again), KDRT_OK);
+    assert_null(again->nodes_owned);
+    /* the hand-made file's stats beyond the counts are the cube's; compare the tree itself */
+    assert_int_equal(again->node_count, separate->node_count);
+    assert_int_equal(again->leaf_ref_count, separate->leaf_ref_count);
+    assert_memory_equal(again->nodes, separate->nodes, separate->node_count * sizeof *separate->nodes);
+    assert_memory_equal(again->leaf_refs, separate->leaf_refs, separate->leaf_ref_count * 4);
+    assert_memory_equal(again->leaf_rows, separate->leaf_rows, separate->leaf_ref_count * KDRT__ROW_FLOATS * 4);
+    assert_same_hits(separate, again, 4000);
+    kdrt_tree_release(again);
+    kdrt_tree_release(shared);
+    kdrt_tree_release(separate);
+    unlink(path);
+}
+
 /* The committed cube.kdtree holds exactly the scene make_cube() builds: the scene hash, the
  * section layout and the vertex data are fixed by the spec, not by this build of the library. */
 static void test_golden_cube_scene_hash(void **state)
@@ -553,6 +606,7 @@ int main(void)
         cmocka_unit_test(test_truncation),
         cmocka_unit_test(test_bit_flips),
         cmocka_unit_test(test_golden_files),
+        cmocka_unit_test(test_shared_leaf_lists),
         cmocka_unit_test(test_golden_cube_scene_hash),
         cmocka_unit_test(test_deterministic_bytes),
         cmocka_unit_test(test_round_trip_shared_scenes),

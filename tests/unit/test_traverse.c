@@ -135,12 +135,14 @@ static hand_tree *hand_tree_new(kdrt_scene *scene, int depth, size_t leaf_size)
     h->tree.leaf_ref_count = (uint32_t)h->ref_count;
     h->tree.tris = tris;
     h->tree.triangle_count = (uint32_t)n;
+    assert_int_equal(kdrt__leaf_rows_build(&h->tree, tris, false), KDRT_OK);
     return h;
 }
 
 static void hand_tree_free(hand_tree *h)
 {
     kdrt__aligned_free((void *)h->tree.tris);
+    kdrt__aligned_free((void *)h->tree.leaf_rows);
     free(h->nodes);
     free(h->refs);
     free(h);
@@ -224,6 +226,14 @@ static kdrt_scene *make_icosphere(int levels)
     return s;
 }
 
+/* The watertight record of scene triangle i, from the scene's vertices (not from the tree). */
+static void scene_record(const kdrt_scene *s, uint32_t i, kdrt__tri *rec)
+{
+    const uint32_t *v = &s->tri_vertex[3 * (size_t)i];
+    kdrt__tri_make_watertight(rec, &s->positions[3 * (size_t)v[0]], &s->positions[3 * (size_t)v[1]],
+                              &s->positions[3 * (size_t)v[2]]);
+}
+
 /* Closest hit by testing every triangle (same triangle test as the tree). */
 static int brute_closest(const kdrt_tree *tree, const kdrt_ray *ray, kdrt_hit *hit)
 {
@@ -233,7 +243,9 @@ static int brute_closest(const kdrt_tree *tree, const kdrt_ray *ray, kdrt_hit *h
     int found = 0;
     for (uint32_t i = 0; i < tree->triangle_count; i++) {
         float t, u, v;
-        if (kdrt__tri_hit(KDRT__TRI_DEFAULT, &tree->tris[i], &r, ray->tnear, best, &t, &u, &v)) {
+        kdrt__tri rec;
+        scene_record(tree->scene, i, &rec);
+        if (kdrt__tri_hit(KDRT__TRI_DEFAULT, &rec, &r, ray->tnear, best, &t, &u, &v)) {
             best = t;
             found = 1;
             hit->t = t;
@@ -256,7 +268,9 @@ static int agrees(const kdrt_tree *tree, const kdrt_ray *ray, const kdrt_hit *kd
     kdrt__wt_ray r;
     kdrt__wt_ray_init(&r, ray->org, ray->dir);
     float t, u, v;
-    if (!kdrt__tri_hit(KDRT__TRI_DEFAULT, &tree->tris[kd->prim], &r, ray->tnear, ray->tfar, &t, &u, &v)) return 0;
+    kdrt__tri rec;
+    scene_record(tree->scene, kd->prim, &rec);
+    if (!kdrt__tri_hit(KDRT__TRI_DEFAULT, &rec, &r, ray->tnear, ray->tfar, &t, &u, &v)) return 0;
     return t == kd->t && kd->t >= bf.t && kd->t <= bf.t + 1e-5f * fabsf(bf.t) + 1e-30f;
 }
 
@@ -717,7 +731,7 @@ static leak_report count_leaks(const kdrt_tree *tree, const kdrt__tri *tris, kdr
 
 static void check_watertight(kdrt_scene *scene, const kdrt_tree *tree, const char *name, size_t rays)
 {
-    leak_report wt = count_leaks(tree, tree->tris, KDRT__TRI_DEFAULT, scene, rays, 77);
+    leak_report wt = count_leaks(tree, NULL, KDRT__TRI_DEFAULT, scene, rays, 77);   /* NULL: the tree's own rows */
     kdrt__tri *wald = NULL;
     assert_int_equal(kdrt__tris_build_as(scene, KDRT__TRI_WALD, &wald), KDRT_OK);
     leak_report wd = count_leaks(tree, wald, KDRT__TRI_WALD, scene, rays, 77);
@@ -772,6 +786,7 @@ static void test_split_plane_rays(void **state)
     kdrt__tri *tris = NULL;
     assert_int_equal(kdrt__tris_build(scene, &tris), KDRT_OK);
     tree.tris = tris;
+    assert_int_equal(kdrt__leaf_rows_build(&tree, tris, true), KDRT_OK);
 
     /* in the split plane, along -y then +y: the straddling triangle at z = 2 is on the plane */
     kdrt_ray ray = {{0.0f, 5.0f, 2.0f}, 0.0f, {0.0f, -1.0f, 0.0f}, INFINITY};
@@ -815,6 +830,7 @@ static void test_split_plane_rays(void **state)
         assert_true(agrees(&tree, &q, &hit, hit.prim != KDRT_INVALID_ID));
     }
     kdrt__aligned_free(tris);
+    kdrt__aligned_free((void *)tree.leaf_rows);
     kdrt_scene_release(scene);
 }
 
@@ -851,6 +867,7 @@ static void test_stack_overflow_fallback(void **state)
     kdrt__tri *tris = NULL;
     assert_int_equal(kdrt__tris_build(scene, &tris), KDRT_OK);
     tree.tris = tris;
+    assert_int_equal(kdrt__leaf_rows_build(&tree, tris, true), KDRT_OK);
     kdrt_ray ray = {{0.5f, 0.0f, 0.0f}, 0.0f, {1.0f, 0.0f, 0.0f}, INFINITY};
     kdrt_hit hit;
     int32_t occ = 0;
@@ -865,6 +882,7 @@ static void test_stack_overflow_fallback(void **state)
     assert_int_equal(kdrt_tree_occluded(&tree, &ray, &occ), KDRT_OK);
     assert_int_equal(occ, 0);
     kdrt__aligned_free(tris);
+    kdrt__aligned_free((void *)tree.leaf_rows);
     kdrt_scene_release(scene);
 }
 
