@@ -24,7 +24,8 @@
  * flags NONE and ROBUST), with the ratio libkdrt / Embree and the agreement of the hits.
  * Leak counts: rays from outside aimed exactly at a vertex, an edge midpoint or a point along a
  * shared edge, approaching from a direction on the outer side of every incident face; a leak is
- * a miss or a first hit beyond the aimed-at point. Meaningful for closed meshes only.
+ * a miss or a first hit beyond the aimed-at point. Vertices on open boundaries (and edges ending
+ * at one) are not aimed at, so open meshes such as the bunny count only their closed part.
  *
  * This links the internal static library (for the Wald comparison); the public queries are
  * what is timed as libkdrt. */
@@ -406,6 +407,16 @@ static void leak_rays(const kdrt_scene *scene, size_t count, ray_set *s)
             if (d < vmin[a]) vmin[a] = d;
         }
     qsort(edges, 3 * nt, sizeof *edges, edge_cmp);
+    /* Vertices on an open boundary or a non-manifold edge (an edge without exactly two faces):
+     * a ray aimed at them, or along an edge ending there, may pass the mesh legitimately (the
+     * bunny has holes), so they are not targets. */
+    unsigned char *open = calloc(nv, 1);
+    for (size_t e = 0; e < 3 * nt;) {
+        size_t run = 1;
+        while (e + run < 3 * nt && edge_cmp(&edges[e], &edges[e + run]) == 0) run++;
+        if (run != 2) open[edges[e].a] = open[edges[e].b] = 1;
+        e += run;
+    }
     float r2 = 0;
     for (int a = 0; a < 3; a++) r2 += 0.25f * (hi[a] - lo[a]) * (hi[a] - lo[a]);
     float rad = sqrtf(r2);
@@ -417,7 +428,7 @@ static void leak_rays(const kdrt_scene *scene, size_t count, ray_set *s)
         int ok = 0;
         if (k % 3 == 0) {
             uint32_t v = rng_u32() % (uint32_t)nv;
-            if (vmin[v] > 0.05) {
+            if (vmin[v] > 0.05 && !open[v]) {
                 for (int a = 0; a < 3; a++) {
                     target[a] = pos[3 * (size_t)v + a];
                     n[a] = vn[v][a];
@@ -428,7 +439,8 @@ static void leak_rays(const kdrt_scene *scene, size_t count, ray_set *s)
             size_t e = rng_u32() % (uint32_t)(3 * nt);
             while (e > 0 && edge_cmp(&edges[e - 1], &edges[e]) == 0) e--;
             if (e + 1 < 3 * nt && edge_cmp(&edges[e], &edges[e + 1]) == 0 &&
-                (e + 2 >= 3 * nt || edge_cmp(&edges[e], &edges[e + 2]) != 0)) {
+                (e + 2 >= 3 * nt || edge_cmp(&edges[e], &edges[e + 2]) != 0) &&
+                !open[edges[e].a] && !open[edges[e].b]) {
                 const double *n1 = fn[edges[e].face], *n2 = fn[edges[e + 1].face];
                 double len = 0;
                 for (int a = 0; a < 3; a++) {
@@ -462,6 +474,7 @@ static void leak_rays(const kdrt_scene *scene, size_t count, ray_set *s)
     free(fn);
     free(vn);
     free(vmin);
+    free(open);
     free(edges);
 }
 
