@@ -171,8 +171,9 @@ def rays_section(docs, lines):
     lines.append("### bench_rays: batch API, Wald's test, shadow rays and leaks\n")
     lines.append("From " + provenance(d) + ". bench_rays reports the median of its runs only "
                  "(no spread). Shadow rays go from the primary hits to a point light (any hit). "
-                 "Leaks: rays aimed exactly at vertices and shared edges of the closed mesh that "
-                 "miss or pass through.\n")
+                 "Leaks: rays aimed exactly at vertices and shared edges of the mesh that "
+                 "miss or pass through; vertices on an open boundary (the bunny's holes) and edges "
+                 "ending at one are not aimed at, so only the closed part counts.\n")
     rows = []
     for s in d["result"]:
         for t in s["tracers"]:
