@@ -55,8 +55,11 @@ build() {
     CFLAGS="-std=gnu99 -O1 -g -fno-omit-frame-pointer -fopenmp -D_GNU_SOURCE -DKDRT_BUILDING_LIBRARY -DKDRT__TEXT_CHUNK=4096"
     INC="-I$ROOT/include -I$ROOT/lib -I/usr/include/stb"
     objs=""
-    # The sources lib/meson.build lists (and that exist), as the meson build takes them.
-    for src in $(sed -n "s/^ *'\([a-z_]*\/[a-z_]*\.c\)',*$/\1/p" "$ROOT/lib/meson.build"); do
+    # The sources lib/meson.build lists (and that exist), as the meson build takes them: every
+    # quoted 'dir/file.c' token, however many the list puts on a line.
+    srcs=$(grep -o "'[a-z_]*/[a-z_]*\.c'" "$ROOT/lib/meson.build" | tr -d "'")
+    [ -n "$srcs" ] || { echo "fuzz.sh: no sources found in lib/meson.build" >&2; exit 1; }
+    for src in $srcs; do
         [ -f "$ROOT/lib/$src" ] || continue
         o="$B/obj/$(echo "$src" | tr / _ | sed 's/\.c$/.o/')"
         if [ ! -f "$o" ] || [ "$ROOT/lib/$src" -nt "$o" ] || [ -n "$(find "$ROOT/lib" -name '*.h' -newer "$o" | head -1)" ]; then

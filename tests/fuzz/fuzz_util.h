@@ -1,6 +1,7 @@
 /* fuzz_util.h - helpers shared by the libFuzzer targets: a private scratch folder per process
  * (on tmpfs when there is one) into which each input is written before the library reads it
- * through its ordinary path-based entry points. */
+ * through its ordinary path-based entry points. Helpers that not every target uses are inline,
+ * so that -Wall builds of one target (tests/fuzz/meson.build) do not warn. */
 #ifndef KDRT_FUZZ_UTIL_H
 #define KDRT_FUZZ_UTIL_H
 
@@ -75,7 +76,7 @@ static void fuzz_cleanup(void)
 }
 
 /* Warnings must be NUL-terminated "file:line: text"; reading them all lets ASan check that. */
-static void fuzz_warning(void *user, const char *message)
+static inline void fuzz_warning(void *user, const char *message)
 {
     size_t *total = user;
     *total += strlen(message);
@@ -99,7 +100,7 @@ static void fuzz_check_status(kdrt_status st, const kdrt_status *allowed, size_t
 
 /* Trace a few rays through a tree's box and check the answers are self-consistent: a closest
  * hit lies in [tnear, tfar] and is also found by the any-hit query. */
-static void fuzz_query(const kdrt_tree *tree)
+static inline void fuzz_query(const kdrt_tree *tree)
 {
     kdrt_scene_info info;
     if (kdrt_scene_get_info(kdrt_tree_scene(tree), &info) != KDRT_OK) abort();
