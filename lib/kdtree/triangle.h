@@ -31,6 +31,9 @@
 
 #include <math.h>
 #include <string.h>
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+#endif
 
 /* gcc contracts only in GNU dialects (-ffp-contract=fast); the project builds with -std=c99,
  * where it is off. clang contracts within expressions by default, hence the pragma. */
@@ -68,7 +71,11 @@ typedef struct kdrt__wt_ray {
     float okx, oky, okz;  /* org[kx], org[ky], org[kz] */
 } kdrt__wt_ray;
 
-static inline void kdrt__wt_ray_init(kdrt__wt_ray *r, const float org[3], const float dir[3])
+/* Inlined into every query (out of line it was a call with spills at each ray setup). The
+ * three quotients are one packed division where SSE is available: divps rounds each lane as
+ * divss does, so the values are the same bit for bit. */
+static inline __attribute__((always_inline)) void kdrt__wt_ray_init(kdrt__wt_ray *r, const float org[3],
+                                                                    const float dir[3])
 {
     float ax = fabsf(dir[0]), ay = fabsf(dir[1]), az = fabsf(dir[2]);
     int kz = ax >= ay ? (ax >= az ? 0 : 2) : (ay >= az ? 1 : 2);
@@ -82,9 +89,17 @@ static inline void kdrt__wt_ray_init(kdrt__wt_ray *r, const float org[3], const 
     r->kx = kx;
     r->ky = ky;
     r->kz = kz;
+#if defined(__SSE2__)
+    float q[4];
+    _mm_storeu_ps(q, _mm_div_ps(_mm_setr_ps(dir[kx], dir[ky], 1.0f, 0.0f), _mm_set1_ps(dir[kz])));
+    r->sx = q[0];
+    r->sy = q[1];
+    r->sz = q[2];
+#else
     r->sx = dir[kx] / dir[kz];
     r->sy = dir[ky] / dir[kz];
     r->sz = 1.0f / dir[kz];
+#endif
     r->okx = org[kx];
     r->oky = org[ky];
     r->okz = org[kz];
