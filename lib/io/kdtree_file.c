@@ -929,6 +929,12 @@ static kdrt_status host_check(void)
 /* Loading                                                                                     */
 /* ------------------------------------------------------------------------------------------ */
 
+/* Bytes of a file's node, leaf-list and triangle sections (the stats section's `bytes`). */
+static uint64_t file_array_bytes(uint64_t nodes, uint64_t refs, uint64_t tris)
+{
+    return nodes * 8 + refs * 4 + tris * 48;
+}
+
 static kdrt_status make_tree(const kdrt__file_view *v, kdrt__file_map *map, const char *path,
                              kdrt_tree **out)
 {
@@ -1025,9 +1031,9 @@ static kdrt_status make_tree(const kdrt__file_view *v, kdrt__file_map *map, cons
         /* leaf lists that shared entries, now one after the other: count them again */
         kdrt__tree_compute_stats(t);
     }
-    /* what this tree holds: the mapped arrays and the leaf rows */
-    t->stats.bytes = v->node_count * 8 + v->leaf_ref_count * 4 + v->triangle_count * 48 +
-                     (uint64_t)t->leaf_ref_count * 4 * KDRT__ROW_FLOATS + (t->nodes_owned ? v->node_count * 8 : 0);
+    /* what this tree holds: the mapped arrays, the leaf rows and any copy of the nodes */
+    t->stats.bytes = file_array_bytes(v->node_count, v->leaf_ref_count, v->triangle_count) +
+                     kdrt__leaf_rows_bytes(t) + (t->nodes_owned ? (uint64_t)v->node_count * 8 : 0);
     *out = t;
     return KDRT_OK;
 }
@@ -1204,8 +1210,7 @@ kdrt_status kdrt_tree_save(const kdrt_tree *tree, const char *path)
     wr64(stats + 16, ts->empty_leaf_count);
     wr64(stats + 24, ts->triangle_refs);
     /* the file's arrays, whatever the tree holds in memory (kdrt_tree_stats.bytes) */
-    wr64(stats + 32, (uint64_t)tree->node_count * 8 + (uint64_t)tree->leaf_ref_count * 4 +
-                         (uint64_t)tree->triangle_count * 48);
+    wr64(stats + 32, file_array_bytes(tree->node_count, tree->leaf_ref_count, tree->triangle_count));
     wr32(stats + 40, ts->max_depth);
     wrf64(stats + 48, ts->average_leaf_depth);
     wrf64(stats + 56, ts->average_leaf_triangles);

@@ -1467,7 +1467,7 @@ static void compute_stats(kdrt_tree *tree, int32_t threads_requested)
     st.build_seconds = tree->stats.build_seconds;
     st.bytes = (uint64_t)tree->node_count * sizeof(kdrt__node) +
                (tree->leaf_refs ? (uint64_t)tree->leaf_ref_count * sizeof(uint32_t) : 0) +
-               (tree->leaf_rows ? (uint64_t)tree->leaf_ref_count * KDRT__ROW_FLOATS * sizeof(float) : 0) +
+               kdrt__leaf_rows_bytes(tree) +
                (tree->tris ? (uint64_t)tree->triangle_count * sizeof(kdrt__tri) : 0);
     st.triangle_refs = tree->leaf_ref_count;
     if (tree->node_count > 0 && tree->nodes) {

@@ -85,6 +85,12 @@ struct kdrt_tree {
 #define KDRT__ROW_FLOATS 10u
 #define KDRT__ROW_PADDING 4u
 
+/* Bytes of a tree's leaf rows (kdrt_tree_stats.bytes counts them). */
+static inline uint64_t kdrt__leaf_rows_bytes(const kdrt_tree *tree)
+{
+    return tree->leaf_rows ? (uint64_t)tree->leaf_ref_count * KDRT__ROW_FLOATS * sizeof(float) : 0;
+}
+
 /* The triangle indices of a leaf node, from the leaf rows. */
 static inline const uint32_t *kdrt__leaf_ids(const kdrt_tree *tree, const kdrt__node *leaf)
 {

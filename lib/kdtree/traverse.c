@@ -72,6 +72,8 @@
 #  define KDRT__LEAF4 0
 #endif
 
+#define PACKET_GROUPS 4   /* most groups of four rays in one packet (kdrt__intersect16) */
+
 typedef struct stack_entry {
     uint32_t node;
     float tmin, tmax;
@@ -182,6 +184,24 @@ static inline int tri_update(kdrt__tri_test test, const kdrt__tri *rec, uint32_t
     *best_v = v;
     *best_prim = prim;
     return 1;
+}
+
+/* The triangles of a leaf block one at a time (the rows' watertight records), against the closest
+ * hit so far; any hit: 1 at the first hit. */
+static inline int leaf_rows_scalar(const float *blk, uint32_t count, const kdrt__wt_ray *r, const int any,
+                                   float tnear, float *best_t, float *best_u, float *best_v, uint32_t *best_prim)
+{
+    const uint32_t *ids = (const uint32_t *)(blk + 9 * count);
+    int found = 0;
+    for (uint32_t j = 0; j < count; j++) {
+        kdrt__tri rec;
+        row_record(blk, count, j, &rec);
+        if (tri_update(KDRT__TRI_WATERTIGHT, &rec, ids[j], r, tnear, best_t, best_u, best_v, best_prim)) {
+            if (any) return 1;
+            found = 1;
+        }
+    }
+    return found;
 }
 
 #if KDRT__LEAF4
@@ -436,14 +456,9 @@ static int brute_force(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_t
         for (uint32_t i = 0; i < tree->node_count; i++) {
             const kdrt__node *nd = &tree->nodes[i];
             if (!kdrt__node_is_leaf(nd)) continue;
-            const uint32_t count = nd->word.prim_count;
             const float *blk = tree->leaf_rows + (size_t)KDRT__ROW_FLOATS * kdrt__node_index(nd);
-            const uint32_t *ids = (const uint32_t *)(blk + 9 * count);
-            for (uint32_t j = 0; j < count; j++) {
-                kdrt__tri rec;
-                row_record(blk, count, j, &rec);
-                if (tri_update(test, &rec, ids[j], r, tnear, &tfar, &hit->u, &hit->v, &prim) && any) return 1;
-            }
+            if (leaf_rows_scalar(blk, nd->word.prim_count, r, any, tnear, &tfar, &hit->u, &hit->v, &prim) && any)
+                return 1;
         }
     }
     hit->t = tfar;
@@ -524,13 +539,8 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
                 if (leaf4_rows(blk, count, i, &s.tri_ray, &q, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
                     return 1;
 #else
-            const uint32_t *ids = (const uint32_t *)(blk + 9 * count);
-            for (uint32_t i = 0; i < count; i++) {
-                kdrt__tri rec;
-                row_record(blk, count, i, &rec);
-                if (tri_update(test, &rec, ids[i], &s.tri_ray, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
-                    return 1;
-            }
+            if (leaf_rows_scalar(blk, count, &s.tri_ray, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
+                return 1;
 #endif
         } else {
             const uint32_t *leaf = kdrt__leaf_ids(tree, &n);
@@ -673,8 +683,6 @@ static inline __m128 lanes_of(int mask)
     return _mm_castsi128_ps(_mm_cmpgt_epi32(_mm_and_si128(_mm_set1_epi32(mask), _mm_setr_epi32(1, 2, 4, 8)),
                                             _mm_setzero_si128()));
 }
-
-#define PACKET_GROUPS 4   /* most groups of four rays in one packet */
 
 typedef struct packet_entry {
     __m128 tmin[PACKET_GROUPS], tmax[PACKET_GROUPS];
