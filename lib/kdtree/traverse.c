@@ -80,7 +80,6 @@ typedef struct stack_entry {
 } stack_entry;
 
 typedef struct ray_setup {
-    kdrt__wt_ray tri_ray;
     float inv[4];     /* [3] unused (written by the vector setup) */
     float slack[4];
     uint32_t sign[3]; /* 1 when dir[axis] is negative (including -0): the near child is the right one */
@@ -162,7 +161,6 @@ static inline int ray_setup_init(ray_setup *s, const kdrt_tree *tree, const kdrt
     if (!(t0 <= t1)) return 0;
     s->t0 = t0;
     s->t1 = t1;
-    kdrt__wt_ray_init(&s->tri_ray, o, d);
     return 1;
 }
 
@@ -466,35 +464,41 @@ static int brute_force(const kdrt_tree *tree, const kdrt__tri *tris, kdrt__tri_t
     return prim != KDRT_INVALID_ID;
 }
 
-/* The walk, instantiated per (test, any) with constant arguments. */
-static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree, const kdrt__tri *tris,
-                                                          const kdrt__tri_test test, const int any,
-                                                          const kdrt_ray *ray, kdrt_hit *hit)
-{
-    ray_setup s;
-    if (!ray_setup_init(&s, tree, ray)) return 0;
-    const float *org = s.tri_ray.org;
-    const kdrt__node *nodes = tree->nodes;
-    stack_entry stack[KDRT__TRAVERSE_STACK];
-    int sp = 0, overflow = 0;
-    uint32_t idx = 0;
-    float tmin = s.t0, tmax = s.t1;
-    const float tnear = ray->tnear;
-    float best_t = ray->tfar, best_u = 0.0f, best_v = 0.0f;
-    uint32_t best_prim = KDRT_INVALID_ID;
-#if KDRT__LEAF4
-    wt4 q;
-    wt4_init(&q, &s.tri_ray);
+#if !KDRT__LEAF4
+typedef struct wt4 wt4;   /* the four-triangle test's constants: SSE only */
 #endif
+
+/* One ray's front-to-back walk of the subtree at idx, entered over [tmin, tmax], with an empty
+ * stack of cap entries, keeping its best hit in best_*; returns when the subtree is done (0) or
+ * an any-hit query found its hit (1). Pushes beyond cap are dropped and set *overflow (the
+ * caller must then answer otherwise). traverse() walks the whole tree with it; the packet walk
+ * hands it a subtree that only one of its rays still enters, which then costs that ray's own
+ * walk instead of the packet's per-node work for four groups. */
+static inline __attribute__((always_inline)) int walk1(const kdrt_tree *tree, const kdrt__tri *tris,
+                                                       const kdrt__tri_test test, const int any,
+                                                       const ray_setup *s, const kdrt__wt_ray *tri_ray,
+                                                       const wt4 *q, float tnear, uint32_t idx, float tmin, float tmax,
+                                                       stack_entry *stack, int cap, int *overflow,
+                                                       float *best_t_out, float *best_u_out, float *best_v_out,
+                                                       uint32_t *best_prim_out)
+{
+    float bt = *best_t_out, bu = *best_u_out, bv = *best_v_out;
+    uint32_t bp = *best_prim_out;
+    float *best_t = &bt, *best_u = &bu, *best_v = &bv;
+    uint32_t *best_prim = &bp;
+    int found = 0;
+    const kdrt__node *nodes = tree->nodes;
+    const float *org = tri_ray->org;
+    int sp = 0;
 
     for (;;) {
         kdrt__node n = nodes[idx];
         uint32_t axis = n.bits & 3u;
         while (axis != KDRT__NODE_LEAF) {
-            const float tsplit = (n.word.split - org[axis]) * s.inv[axis];
-            const uint32_t first = n.bits >> 2, sign = s.sign[axis];
+            const float tsplit = (n.word.split - org[axis]) * s->inv[axis];
+            const uint32_t first = n.bits >> 2, sign = s->sign[axis];
             const uint32_t near = first + sign, far = first + (sign ^ 1u);
-            const float slack = s.slack[axis];
+            const float slack = s->slack[axis];
             /* Comparisons written so that a NaN split distance (the ray lies in the plane)
              * takes the last case and visits both children. tmin - slack and tmax + slack do
              * not depend on the node, so they stay off the node-to-node latency chain. A
@@ -514,13 +518,13 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
                     idx = far;
                 } else {
                     if (!is_empty_leaf(nodes[far])) {
-                        if (KDRT__LIKELY(sp < KDRT__TRAVERSE_STACK)) {
+                        if (KDRT__LIKELY(sp < cap)) {
                             stack[sp].node = far;
                             stack[sp].tmin = lo > tmin ? lo : tmin;
                             stack[sp].tmax = tmax;
                             sp++;
                         } else {
-                            overflow = 1; /* the brute-force pass below restores correctness */
+                            *overflow = 1;
                         }
                     }
                     tmax = hi < tmax ? hi : tmax;
@@ -536,11 +540,15 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
             const float *blk = tree->leaf_rows + (size_t)KDRT__ROW_FLOATS * (n.bits >> 2);
 #if KDRT__LEAF4
             for (uint32_t i = 0; i < count; i += 4)
-                if (leaf4_rows(blk, count, i, &s.tri_ray, &q, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
-                    return 1;
+                if (leaf4_rows(blk, count, i, tri_ray, q, any, tnear, best_t, best_u, best_v, best_prim) && any) {
+                    found = 1;
+                    goto out;
+                }
 #else
-            if (leaf_rows_scalar(blk, count, &s.tri_ray, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
-                return 1;
+            if (leaf_rows_scalar(blk, count, tri_ray, any, tnear, best_t, best_u, best_v, best_prim) && any) {
+                found = 1;
+                goto out;
+            }
 #endif
         } else {
             const uint32_t *leaf = kdrt__leaf_ids(tree, &n);
@@ -548,14 +556,18 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
             if (test == KDRT__TRI_WATERTIGHT) {
                 for (uint32_t i = 0; i < count; i += 4) {
                     const uint32_t k = count - i < 4 ? count - i : 4;
-                    if (leaf4(tris, leaf + i, k, &s.tri_ray, &q, any, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
-                        return 1;
+                    if (leaf4(tris, leaf + i, k, tri_ray, q, any, tnear, best_t, best_u, best_v, best_prim) && any) {
+                        found = 1;
+                        goto out;
+                    }
                 }
             } else
 #endif
             for (uint32_t i = 0; i < count; i++)
-                if (tri_update(test, &tris[leaf[i]], leaf[i], &s.tri_ray, tnear, &best_t, &best_u, &best_v, &best_prim) && any)
-                    return 1;
+                if (tri_update(test, &tris[leaf[i]], leaf[i], tri_ray, tnear, best_t, best_u, best_v, best_prim) && any) {
+                    found = 1;
+                    goto out;
+                }
         }
         /* Next subtree whose cell the ray enters no later than best_t. The closest hit point
          * lies in some cell whose interval contains its t <= best_t, so a subtree entered after
@@ -564,22 +576,51 @@ static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree,
          * sibling of a split plane the ray lies in, which shares the near child's interval:
          * stopping as soon as best_t <= tmax would wrongly skip it. */
         for (;;) {
-            if (sp == 0) goto done;
+            if (sp == 0) goto out;
             sp--;
             /* any hit: best_t stays tfar, and every entry starts before it (a push needs
              * tsplit - slack <= tmax <= tfar, up to rounding; an extra visit is harmless) */
-            if (any || !(best_t < stack[sp].tmin)) break;
+            if (any || !(*best_t < stack[sp].tmin)) break;
         }
         idx = stack[sp].node;
         tmin = stack[sp].tmin;
         tmax = stack[sp].tmax;
     }
-done:
+out:
+    *best_t_out = bt;
+    *best_u_out = bu;
+    *best_v_out = bv;
+    *best_prim_out = bp;
+    return found;
+}
 
-    if (KDRT__UNLIKELY(overflow)) {
+/* The walk, instantiated per (test, any) with constant arguments. */
+static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree, const kdrt__tri *tris,
+                                                          const kdrt__tri_test test, const int any,
+                                                          const kdrt_ray *ray, kdrt_hit *hit)
+{
+    ray_setup s;
+    if (!ray_setup_init(&s, tree, ray)) return 0;
+    stack_entry stack[KDRT__TRAVERSE_STACK];
+    int overflow = 0;
+    float best_t = ray->tfar, best_u = 0.0f, best_v = 0.0f;
+    uint32_t best_prim = KDRT_INVALID_ID;
+    kdrt__wt_ray tri_ray;
+    kdrt__wt_ray_init(&tri_ray, ray->org, ray->dir);
+#if KDRT__LEAF4
+    wt4 q4, *q = &q4;
+    wt4_init(q, &tri_ray);
+#else
+    const wt4 *q = NULL;
+#endif
+    if (walk1(tree, tris, test, any, &s, &tri_ray, q, ray->tnear, 0, s.t0, s.t1, stack, KDRT__TRAVERSE_STACK, &overflow,
+              &best_t, &best_u, &best_v, &best_prim))
+        return 1;   /* any hit */
+
+    if (KDRT__UNLIKELY(overflow)) {   /* the brute-force pass restores correctness */
         kdrt_hit bf;
-        if (any) return brute_force(tree, tris, test, 1, &s.tri_ray, tnear, ray->tfar, &bf);
-        if (brute_force(tree, tris, test, 0, &s.tri_ray, tnear, ray->tfar, &bf)) {
+        if (any) return brute_force(tree, tris, test, 1, &tri_ray, ray->tnear, ray->tfar, &bf);
+        if (brute_force(tree, tris, test, 0, &tri_ray, ray->tnear, ray->tfar, &bf)) {
             *hit = bf;
             return 1;
         }
@@ -612,7 +653,10 @@ done:
  * does nothing) and B lanes update tmin or tmax as traverse() does when it skips that leaf;
  * without B lanes the packet visits an empty leaf as traverse() does. Leaves test each triangle
  * against a group's rays at once (leaf_rays4) when they share the dominant axis, else run leaf4
- * once per active lane, each lane against its own best t. */
+ * once per active lane, each lane against its own best t. A subtree that only one lane enters
+ * goes to that lane's own walk (walk1, with the lane's interval and best t): packets diverge
+ * near the leaves, and a packet walk of a 16-ray packet (dragon-1600k, 512^2 job frame) spends
+ * 44 % of its node steps with one lane left, 26 % in a one-shot frame. */
 /* The one-ray setup (ray_setup_init) of four rays at once, one ray per lane: the same
  * operations in the same order (its axes' lanes become registers here, its horizontal max / min
  * a fixed sequence of the same max / min), so every lane gets the values of the one-ray setup.
@@ -741,6 +785,7 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
     const kdrt__node *nodes = tree->nodes;
     const float *rows = tree->leaf_rows;
     packet_entry stack[KDRT__TRAVERSE_STACK];
+    stack_entry solo[KDRT__TRAVERSE_STACK];   /* walk1's, for a lone lane */
     int sp = 0, done = 0;   /* done: any-hit lanes that found their hit */
     uint32_t idx = 0;
     int m = valid;
@@ -749,6 +794,33 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
         kdrt__node n = nodes[idx];
         uint32_t axis = n.bits & 3u;
         while (axis != KDRT__NODE_LEAF) {
+            if (!(m & (m - 1))) {
+                /* One lane left in this subtree: its own walk (walk1) from here costs a fraction
+                 * of the packet's per-node work; it visits what the packet would visit for it. */
+                const int l = __builtin_ctz((unsigned)m), g = l >> 2, i = l & 3;
+                ray_setup s1;
+                float v[4];
+                for (int a = 0; a < 3; a++) {
+                    _mm_storeu_ps(v, gs[g].INV[a]);
+                    s1.inv[a] = v[i];
+                    _mm_storeu_ps(v, gs[g].SL[a]);
+                    s1.slack[a] = v[i];
+                    s1.sign[a] = sign[a];
+                }
+                _mm_storeu_ps(v, TMIN[g]);
+                const float t0 = v[i];
+                _mm_storeu_ps(v, TMAX[g]);
+                int overflow = 0;
+                if (walk1(tree, NULL, KDRT__TRI_DEFAULT, any, &s1, &tr[l], &q[l], rays[l].tnear, idx, t0, v[i],
+                          solo, KDRT__TRAVERSE_STACK - sp, &overflow, &best_t[l], &best_u[l], &best_v[l],
+                          &best_prim[l])) {
+                    done |= 1 << l;
+                    best_prim[l] = 0;   /* any hit: only "hit" matters */
+                }
+                if (KDRT__UNLIKELY(overflow)) return -1;
+                m = 0;
+                break;
+            }
             const __m128 split = _mm_set1_ps(n.word.split);
             __m128 TS[PACKET_GROUPS];
             int F = 0, N = 0;
