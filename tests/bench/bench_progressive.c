@@ -20,10 +20,11 @@
  * average at the start of each scene is recorded.
  *
  * usage: bench_progressive [--size WxH] [--threads 1,2] [--runs N] [--changes N] [--quick]
- *                          [--json] [SCENE ...]   (default: bunny, showcase, dragon-1600k from
- *                                                  $KDRT_SCENES or ../shared/scenes; --quick:
- *                                                  256x256, bunny and showcase, 2 runs, 15
- *                                                  changes, as bench/run.py --quick uses it)
+ *                          [--json] [--frame job|oneshot [--grid N]] [SCENE ...]
+ * Scenes by default: bunny, showcase, dragon-1600k from $KDRT_SCENES or ../shared/scenes.
+ * --quick: 256x256, bunny and showcase, 2 runs, 15 changes, as bench/run.py --quick uses it.
+ * --frame: one frame only (a job frame, from grid spacing N if given, or a one-shot render) on
+ * the first thread count, for valgrind (one_frame).
  * Run from the build directory, e.g. ./tests/bench/bench_progressive --json > progressive.json */
 #include "kdrt.h"
 
@@ -477,11 +478,43 @@ static void print_json(const char *name, uint32_t w, uint32_t h, double load_s, 
     printf("]}");
 }
 
+/* --frame: one frame of the view on the first thread count, for valgrind. With callgrind's
+ * --collect-atstart=no --toggle-collect=worker_main (job) or --toggle-collect=kdrt_render
+ * (one-shot) only the frame is counted, not the load and the build (docs/progressive-cost.md). */
+static int one_frame(kdrt_tree *tree, kdrt_camera *cam, bool job_mode, int threads, uint32_t grid)
+{
+    uint32_t w, h;
+    kdrt_camera_get_lens(cam, NULL, &w, &h);
+    kdrt_job_options o;
+    kdrt_job_options_init(&o);
+    o.render.threads = threads;
+    if (grid) o.grid_spacing = grid;
+    if (job_mode) {
+        kdrt_job *job = NULL;
+        kdrt_job_stats st;
+        int rc = kdrt_job_start(tree, cam, &o, NULL, NULL, &job) != KDRT_OK || kdrt_job_wait(job) != KDRT_OK ||
+                 kdrt_job_get_stats(job, &st) != KDRT_OK;
+        if (!rc)
+            printf("job frame: %u levels, %llu pixels traced, %llu primary rays\n", st.level_count,
+                   (unsigned long long)st.pixels_traced, (unsigned long long)st.render.primary_rays);
+        kdrt_job_destroy(job);
+        return rc;
+    }
+    float *img = malloc((size_t)w * h * 3 * sizeof(float));
+    kdrt_render_stats rs;
+    int rc = !img || kdrt_render(tree, cam, &o.render, img, &rs) != KDRT_OK;
+    if (!rc) printf("one-shot frame: %llu primary rays\n", (unsigned long long)rs.primary_rays);
+    free(img);
+    return rc;
+}
+
 int main(int argc, char **argv)
 {
     uint32_t w = 512, h = 512;
     int thread_list[8] = {1, 2}, nthreads = 2, runs = 3, changes = 50;
     bool json = false, quick = false;
+    const char *frame = NULL;   /* --frame job|oneshot */
+    uint32_t grid = 0;
     const char *scenes[32];
     int nscenes = 0;
     for (int i = 1; i < argc; i++) {
@@ -496,13 +529,16 @@ int main(int argc, char **argv)
             if (sscanf(argv[++i], "%ux%u", &w, &h) != 2) return 1;
         } else if (!strcmp(argv[i], "--runs") && i + 1 < argc) runs = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--changes") && i + 1 < argc) changes = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--frame") && i + 1 < argc &&
+                 (!strcmp(argv[i + 1], "job") || !strcmp(argv[i + 1], "oneshot"))) frame = argv[++i];
+        else if (!strcmp(argv[i], "--grid") && i + 1 < argc) grid = (uint32_t)strtoul(argv[++i], NULL, 10);
         else if (!strcmp(argv[i], "--threads") && i + 1 < argc) {
             nthreads = 0;
             for (char *tok = strtok(argv[++i], ","); tok && nthreads < 8; tok = strtok(NULL, ","))
                 thread_list[nthreads++] = atoi(tok);
         } else if (argv[i][0] == '-') {
             fprintf(stderr, "usage: bench_progressive [--size WxH] [--threads 1,2] [--runs N] "
-                            "[--changes N] [--quick] [--json] [SCENE ...]\n");
+                            "[--changes N] [--quick] [--json] [--frame job|oneshot [--grid N]] [SCENE ...]\n");
             return 1;
         } else if (nscenes < 32) scenes[nscenes++] = argv[i];
     }
@@ -530,6 +566,14 @@ int main(int argc, char **argv)
         const char *name = strrchr(scenes[s], '/');
         name = name ? name + 1 : scenes[s];
         kdrt_camera *cam = fit_camera(tree, w, h);
+        if (frame) {
+            int rc = !cam || one_frame(tree, cam, !strcmp(frame, "job"), thread_list[0], grid);
+            if (rc) fprintf(stderr, "bench_progressive: %s: %s\n", name, kdrt_last_error());
+            kdrt_camera_release(cam);
+            kdrt_tree_release(tree);
+            if (rc) return 1;
+            continue;
+        }
         if (!json) printf("\n== %s (loaded and built in %.1f s)\n", name, load_s);
         result b;   /* the overhead-free estimate: measured once per scene, on the first thread count's levels */
         memset(&b, 0, sizeof b);

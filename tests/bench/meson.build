@@ -20,6 +20,3 @@ bench_embree_secondary = executable('bench_embree_secondary', 'bench_embree_seco
 # Progressive render jobs against one-shot kdrt_render: level times, balance, accuracy, latency.
 bench_progressive = executable('bench_progressive', 'bench_progressive.c',
   dependencies: [kdrt_dep, m_dep, thread_dep])
-
-# One job frame or one one-shot frame on one thread, for valgrind (docs/progressive-cost.md).
-profile_frame = executable('profile_frame', 'profile_frame.c', dependencies: [kdrt_dep])
