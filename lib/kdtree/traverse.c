@@ -60,7 +60,19 @@
  * (mixed signs, so one at a time) x0.9-1.0. In steps: the shared walk alone x1.3-1.4; testing each
  * leaf triangle against the four rays at once (leaf_rays4) instead of leaf4 once per ray, when
  * the rays share the dominant axis, and the ray setup done for the four rays in SSE lanes,
- * brought the rest. */
+ * brought the rest.
+ *
+ * Code size. Everything here is always_inline, so each entry point held its own copies of the
+ * walks it may fall back to: kdrt__intersect16 was 38 KB of code and kdrt__occluded16 31 KB,
+ * each larger than the 32 KB L1 instruction cache, and a renderer alternates between them packet
+ * by packet. Now the packet walks call one out-of-line walk1_rows for their lone lanes, one
+ * leaf_group per query kind for their leaves, and group_hits_* for their four-ray fallback:
+ * 8.8 KB and 7.4 KB. Callgrind (bench_progressive --frame, bunny, 512^2, one thread, caches of
+ * docs/progressive-cost.md), per pixel: kdrt_render() 1249.5 -> 1216.9 instructions and 1.78 ->
+ * 1.22 L1i misses; a job frame 1347.2 -> 1333.8 and 4.17 -> 3.02; on dragon-1600k, where
+ * more of the walk is lone lanes, the calls cost: 1457.3 -> 1464.4 for kdrt_render(). Timed in one process,
+ * alternating (scratch dlopen harness, 60 frames each): kdrt_render() 3 % faster, a job frame
+ * 2 % faster; the hits are the same bit for bit. */
 #include "kdtree/traverse.h"
 
 #include <float.h>
@@ -596,6 +608,24 @@ out:
     return found;
 }
 
+/* walk1 over the leaf rows, out of line, one copy per query kind (any: 0 closest hit, 1 any
+ * hit), for the packet walks' lone lanes: the four- and sixteen-ray walks call it instead of each
+ * holding an inlined copy. traverse() keeps its own inlined copy, since a call per single ray is
+ * a cost on every ray. (One copy with the query kind as an argument cost 0.6 % more
+ * instructions on a dragon-1600k frame.) */
+#define WALK1_ROWS(name, any)                                                                              \
+    static __attribute__((noinline)) int name(const kdrt_tree *tree, const ray_setup *s,                   \
+                                              const kdrt__wt_ray *tri_ray, const wt4 *q, float tnear,      \
+                                              uint32_t idx, float tmin, float tmax, stack_entry *stack,    \
+                                              int cap, int *overflow, float *best_t, float *best_u,        \
+                                              float *best_v, uint32_t *best_prim)                          \
+    {                                                                                                      \
+        return walk1(tree, NULL, KDRT__TRI_DEFAULT, any, s, tri_ray, q, tnear, idx, tmin, tmax, stack,     \
+                     cap, overflow, best_t, best_u, best_v, best_prim);                                    \
+    }
+WALK1_ROWS(walk1_rows_closest, 0)
+WALK1_ROWS(walk1_rows_any, 1)
+
 /* The walk, instantiated per (test, any) with constant arguments. */
 static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree, const kdrt__tri *tris,
                                                           const kdrt__tri_test test, const int any,
@@ -730,6 +760,43 @@ static inline __m128 lanes_of(int mask)
                                             _mm_setzero_si128()));
 }
 
+/* One group's lanes mg of a packet at a leaf: each triangle against the lanes at once
+ * (leaf_rays4) when they share the dominant axis and are two or more, else leaf4_rows lane by
+ * lane. Any hit: returns the lanes that found one. Out of line, one copy per query kind: the
+ * sixteen-ray walk calls it once per group with lanes in the leaf, instead of holding an
+ * inlined copy per group (see "Code size" at the top). */
+static inline __attribute__((always_inline)) int leaf_group(const float *blk, uint32_t count, bool same_kz,
+                                                            const kdrt__wt_ray *tr, const wt4 *qp, const wt4 *q,
+                                                            int mg, const int any, const kdrt_ray *rays,
+                                                            float *best_t, float *best_u, float *best_v,
+                                                            uint32_t *best_prim)
+{
+    if (same_kz && (mg & (mg - 1)))   /* two lanes or more */
+        return leaf_rays4(blk, count, tr, qp, mg, any, rays, best_t, best_u, best_v, best_prim);
+    int h = 0;
+    for (int lm = mg; lm; lm &= lm - 1) {
+        const int l = __builtin_ctz((unsigned)lm);
+        for (uint32_t i = 0; i < count; i += 4)
+            if (leaf4_rows(blk, count, i, &tr[l], &q[l], any, rays[l].tnear, &best_t[l], &best_u[l], &best_v[l],
+                           &best_prim[l]) && any) {
+                h |= 1 << l;
+                break;
+            }
+    }
+    return h;
+}
+
+#define LEAF_GROUP(name, any)                                                                              \
+    static __attribute__((noinline)) int name(const float *blk, uint32_t count, bool same_kz,               \
+                                              const kdrt__wt_ray *tr, const wt4 *qp, const wt4 *q, int mg,  \
+                                              const kdrt_ray *rays, float *best_t, float *best_u,           \
+                                              float *best_v, uint32_t *best_prim)                           \
+    {                                                                                                       \
+        return leaf_group(blk, count, same_kz, tr, qp, q, mg, any, rays, best_t, best_u, best_v, best_prim); \
+    }
+LEAF_GROUP(leaf_group_closest, 0)
+LEAF_GROUP(leaf_group_any, 1)
+
 typedef struct packet_entry {
     __m128 tmin[PACKET_GROUPS], tmax[PACKET_GROUPS];
     uint32_t node;
@@ -813,9 +880,9 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
                 const float t0 = v[i];
                 _mm_storeu_ps(v, TMAX[g]);
                 int overflow = 0;
-                if (walk1(tree, NULL, KDRT__TRI_DEFAULT, any, &s1, &tr[l], &q[l], rays[l].tnear, idx, t0, v[i],
-                          solo, KDRT__TRAVERSE_STACK - sp, &overflow, &best_t[l], &best_u[l], &best_v[l],
-                          &best_prim[l])) {
+                if ((any ? walk1_rows_any : walk1_rows_closest)(tree, &s1, &tr[l], &q[l], rays[l].tnear, idx, t0,
+                                                                v[i], solo, KDRT__TRAVERSE_STACK - sp, &overflow,
+                                                                &best_t[l], &best_u[l], &best_v[l], &best_prim[l])) {
                     done |= 1 << l;
                     best_prim[l] = 0;   /* any hit: only "hit" matters */
                 }
@@ -904,24 +971,13 @@ static inline __attribute__((always_inline)) int traverse_packet(const kdrt_tree
         for (int g = 0; g < G && m; g++) {
             const int mg = (m >> (4 * g)) & 15, o = 4 * g;
             if (!mg) continue;
-            if (same_kz[g] && (mg & (mg - 1))) {   /* two lanes or more */
-                const int h = leaf_rays4(blk, count, tr + o, &qp[g], mg, any, rays + o, best_t + o,
-                                         best_u + o, best_v + o, best_prim + o);
-                if (any && h) {
-                    done |= h << o;
-                    for (int i = 0; i < 4; i++)
-                        if ((h >> i) & 1) best_prim[o + i] = 0;   /* any hit: only "hit" matters */
-                }
-            } else for (int lm = mg; lm; lm &= lm - 1) {
-                const int l = o + __builtin_ctz((unsigned)lm);
-                for (uint32_t i = 0; i < count; i += 4) {
-                    if (leaf4_rows(blk, count, i, &tr[l], &q[l], any, rays[l].tnear, &best_t[l],
-                              &best_u[l], &best_v[l], &best_prim[l]) && any) {
-                        done |= 1 << l;
-                        best_prim[l] = 0;   /* any hit: only "hit" matters */
-                        break;
-                    }
-                }
+            const int h = (any ? leaf_group_any : leaf_group_closest)(blk, count, same_kz[g], tr + o, &qp[g], q + o,
+                                                                     mg, rays + o, best_t + o, best_u + o,
+                                                                     best_v + o, best_prim + o);
+            if (any && h) {
+                done |= h << o;
+                for (int i = 0; i < 4; i++)
+                    if ((h >> i) & 1) best_prim[o + i] = 0;   /* any hit: only "hit" matters */
             }
         }
         /* Next entry with a lane to resume: the F lanes, and the B lanes that enter the cell no
@@ -1022,6 +1078,18 @@ static inline __attribute__((always_inline)) int group_hits(const kdrt_tree *tre
     return found;
 }
 
+/* group_hits out of line, per query kind: the sixteen-ray walk's fallback, and the four-ray queries. */
+static __attribute__((noinline)) int group_hits_closest(const kdrt_tree *tree, const kdrt_ray *rays, int lanes,
+                                                        kdrt_hit *hits)
+{
+    return group_hits(tree, 0, rays, lanes, hits);
+}
+
+static __attribute__((noinline)) int group_hits_any(const kdrt_tree *tree, const kdrt_ray *rays, int lanes)
+{
+    return group_hits(tree, 1, rays, lanes, NULL);
+}
+
 /* G groups of four: walked together, or group by group when the G-group walk declines. Closest
  * hit: every lane of the mask gets its hit or a miss record. */
 static inline __attribute__((always_inline)) int packet_query(const kdrt_tree *tree, const int any, const int G,
@@ -1035,7 +1103,9 @@ static inline __attribute__((always_inline)) int packet_query(const kdrt_tree *t
         found = 0;
         for (int g = 0; g < G; g++) {
             const int sub = (lanes >> (4 * g)) & 15;
-            if (sub) found |= group_hits(tree, any, rays + 4 * g, sub, any ? NULL : hits + 4 * g) << (4 * g);
+            if (sub)
+                found |= (any ? group_hits_any(tree, rays + 4 * g, sub)
+                              : group_hits_closest(tree, rays + 4 * g, sub, hits + 4 * g)) << (4 * g);
         }
     }
     if (!any)

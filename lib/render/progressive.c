@@ -349,18 +349,29 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
                             uint32_t *y, uint32_t *r)
 {
     uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
-    for (uint32_t qc = ca; qc < cb; qc += 2)
-        for (uint32_t qr = 0; qr < KDRT__BLOCK; qr += 2)
-            for (uint32_t k = 0; k < 4; k++) {
-                uint32_t ci = qc + (k & 1u), dj = qr + (k >> 1);
-                if (ci >= cb || r0 + dj >= f->gy_n) continue;
-                uint32_t px = f->gx[ci], py = f->gy[r0 + dj];
-                if (!p->first && on_grid(px, f->w, s2) && on_grid(py, f->h, s2)) continue;
-                x[g] = px;
-                y[g] = py;
-                r[g] = dj;
-                g++;
-            }
+    /* Per grid row of the item: its y, or UINT32_MAX past the grid's end; whether it is a row of
+     * the previous level (old), whose points on old columns are skipped. Decided once per row
+     * and once per column, not per point (callgrind: the per-point loop and tests were a third
+     * of trace_item's instructions and most of its mispredicted branches). */
+    uint32_t ry[KDRT__BLOCK];
+    bool old_row[KDRT__BLOCK];
+    for (uint32_t dj = 0; dj < KDRT__BLOCK; dj++) {
+        ry[dj] = r0 + dj < f->gy_n ? f->gy[r0 + dj] : UINT32_MAX;
+        old_row[dj] = !p->first && ry[dj] != UINT32_MAX && on_grid(ry[dj], f->h, s2);
+    }
+    for (uint32_t qc = ca; qc < cb; qc += 2) {
+        uint32_t cx[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : UINT32_MAX};
+        bool old_col[2] = {!p->first && on_grid(cx[0], f->w, s2),
+                           !p->first && cx[1] != UINT32_MAX && on_grid(cx[1], f->w, s2)};
+        for (uint32_t k = 0; k < 2 * KDRT__BLOCK; k++) {   /* top quad's four points, then the bottom's */
+            uint32_t c = k & 1u, dj = k >> 1;
+            if (cx[c] == UINT32_MAX || ry[dj] == UINT32_MAX || (old_col[c] && old_row[dj])) continue;
+            x[g] = cx[c];
+            y[g] = ry[dj];
+            r[g] = dj;
+            g++;
+        }
+    }
     return g;
 }
 
