@@ -63,16 +63,18 @@
  * brought the rest.
  *
  * Code size. Everything here is always_inline, so each entry point held its own copies of the
- * walks it may fall back to: kdrt__intersect16 was 38 KB of code and kdrt__occluded16 31 KB,
- * each larger than the 32 KB L1 instruction cache, and a renderer alternates between them packet
- * by packet. Now the packet walks call one out-of-line walk1_rows for their lone lanes, one
- * leaf_group per query kind for their leaves, and group_hits_* for their four-ray fallback:
- * 8.8 KB and 7.4 KB. Callgrind (bench_progressive --frame, bunny, 512^2, one thread, caches of
- * docs/progressive-cost.md), per pixel: kdrt_render() 1249.5 -> 1216.9 instructions and 1.78 ->
- * 1.22 L1i misses; a job frame 1347.2 -> 1333.8 and 4.17 -> 3.02; on dragon-1600k, where
- * more of the walk is lone lanes, the calls cost: 1457.3 -> 1464.4 for kdrt_render(). Timed in one process,
- * alternating (scratch dlopen harness, 60 frames each): kdrt_render() 3 % faster, a job frame
- * 2 % faster; the hits are the same bit for bit. */
+ * walks it may fall back to: kdrt__intersect16 was 38 KB of code, more than the 32 KiB L1
+ * instruction cache, and kdrt__occluded16 31 KB, and a renderer alternates between them packet by
+ * packet. Now the packet walks call out-of-line copies, one per query kind, of the lone-lane walk
+ * (walk1_rows_*), of a group's leaf test (leaf_group_*) and of the four-ray fallback
+ * (group_hits_*): 8.8 KB and 7.4 KB. Callgrind (bench_progressive --frame, bunny, 512^2, one
+ * thread, caches of docs/progressive-cost.md), per pixel: kdrt_render() 1249.5 -> 1216.3
+ * instructions and 1.78 -> 1.26 L1i misses; a job frame 1347.2 -> 1318.2 and 4.17 -> 3.74 (with
+ * progressive.c's item_pixels change of the same commit). On dragon-1600k, where more of the walk
+ * is lone lanes, the calls cost more than they save: 1457.3 -> 1464.4 for kdrt_render(). Timed in
+ * one process, alternating frame by frame (a scratch harness that dlopen()s both libraries, not
+ * kept; 60 frames each): kdrt_render() 3 % faster, a job frame 2 % faster. The hits are the same
+ * bit for bit. */
 #include "kdtree/traverse.h"
 
 #include <float.h>
@@ -504,6 +506,9 @@ static inline __attribute__((always_inline)) int walk1(const kdrt_tree *tree, co
     const kdrt__node *nodes = tree->nodes;
     const float *org = tri_ray->org;
     int sp = 0;
+#if !KDRT__LEAF4
+    (void)q;   /* the four-triangle test's constants: SSE only */
+#endif
 
     for (;;) {
         kdrt__node n = nodes[idx];
@@ -608,6 +613,7 @@ out:
     return found;
 }
 
+#if KDRT__LEAF4
 /* walk1 over the leaf rows, out of line, one copy per query kind (any: 0 closest hit, 1 any
  * hit), for the packet walks' lone lanes: the four- and sixteen-ray walks call it instead of each
  * holding an inlined copy. traverse() keeps its own inlined copy, since a call per single ray is
@@ -625,6 +631,7 @@ out:
     }
 WALK1_ROWS(walk1_rows_closest, 0)
 WALK1_ROWS(walk1_rows_any, 1)
+#endif
 
 /* The walk, instantiated per (test, any) with constant arguments. */
 static inline __attribute__((always_inline)) int traverse(const kdrt_tree *tree, const kdrt__tri *tris,
@@ -762,9 +769,9 @@ static inline __m128 lanes_of(int mask)
 
 /* One group's lanes mg of a packet at a leaf: each triangle against the lanes at once
  * (leaf_rays4) when they share the dominant axis and are two or more, else leaf4_rows lane by
- * lane. Any hit: returns the lanes that found one. Out of line, one copy per query kind: the
- * sixteen-ray walk calls it once per group with lanes in the leaf, instead of holding an
- * inlined copy per group (see "Code size" at the top). */
+ * lane. Any hit: returns the lanes that found one. The packet walks (four and sixteen rays) call
+ * it through the out-of-line copies below, one per query kind, once per group with lanes in the
+ * leaf, instead of holding an inlined copy per group (see "Code size" at the top). */
 static inline __attribute__((always_inline)) int leaf_group(const float *blk, uint32_t count, bool same_kz,
                                                             const kdrt__wt_ray *tr, const wt4 *qp, const wt4 *q,
                                                             int mg, const int any, const kdrt_ray *rays,

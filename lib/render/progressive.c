@@ -351,8 +351,9 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
     uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
     /* Per grid row of the item: its y, or UINT32_MAX past the grid's end; whether it is a row of
      * the previous level (old), whose points on old columns are skipped. Decided once per row
-     * and once per column, not per point (callgrind: the per-point loop and tests were a third
-     * of trace_item's instructions and most of its mispredicted branches). */
+     * and once per column, not per point: in a bunny job frame (callgrind) trace_item went from
+     * 22.8M to 19.5M instructions and from 94K to 49K mispredicted branches. The quads pair the
+     * rows 0-1 and 2-3: KDRT__BLOCK must be even (kdrt__item_rows_even). */
     uint32_t ry[KDRT__BLOCK];
     bool old_row[KDRT__BLOCK];
     for (uint32_t dj = 0; dj < KDRT__BLOCK; dj++) {
@@ -363,7 +364,7 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
         uint32_t cx[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : UINT32_MAX};
         bool old_col[2] = {!p->first && on_grid(cx[0], f->w, s2),
                            !p->first && cx[1] != UINT32_MAX && on_grid(cx[1], f->w, s2)};
-        for (uint32_t k = 0; k < 2 * KDRT__BLOCK; k++) {   /* top quad's four points, then the bottom's */
+        for (uint32_t k = 0; k < 2 * KDRT__BLOCK; k++) {   /* a quad of rows 0-1, then of rows 2-3 */
             uint32_t c = k & 1u, dj = k >> 1;
             if (cx[c] == UINT32_MAX || ry[dj] == UINT32_MAX || (old_col[c] && old_row[dj])) continue;
             x[g] = cx[c];
@@ -374,6 +375,9 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
     }
     return g;
 }
+
+/* item_pixels' quads take the item's grid rows two by two. */
+typedef char kdrt__item_rows_even[KDRT__BLOCK % 2 == 0 ? 1 : -1];
 
 static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
                        uint32_t item, const int32_t *cancel, kdrt__counters *counters)
