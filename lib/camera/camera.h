@@ -70,4 +70,10 @@ static inline void kdrt__camera_ray(const kdrt_camera *cam, float x, float y, kd
     ray->tfar = INFINITY;
 }
 
+/* kdrt__camera_ray for the lanes set of n <= 16 image points (x[i], y[i]), i < n, into rays[i];
+ * the other rays are not written. Four at a time in SSE lanes where available, with the same
+ * float operations in the same order, so every ray is bit for bit kdrt__camera_ray's. x and y
+ * must hold n readable values (unused lanes are computed and dropped). */
+void kdrt__camera_rays(const kdrt_camera *cam, int n, const float *x, const float *y, int lanes, kdrt_ray *rays);
+
 #endif

@@ -82,6 +82,7 @@ typedef struct kdrt__render_ctx {
     uint32_t emitter_count;
     kdrt__emitter *emitters;
     uint32_t area_grid;              /* s of the s x s area-light samples */
+    bool random;                     /* some light draws random numbers (an area light, an emitter) */
 } kdrt__render_ctx;
 
 /* Set up lights and emitters; ctx->scene, accel, camera and opt must be filled. */

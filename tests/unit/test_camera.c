@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "kdrt.h"
+#include "camera/camera.h"
 
 static const float EYE[3] = {1, 2, 5}, AT[3] = {0, 0.5f, 0}, UP[3] = {0, 1, 0};
 
@@ -308,6 +309,49 @@ static void test_fit_scene(void **state)
     kdrt_scene_release(s);
 }
 
+/* kdrt__camera_rays (four rays at a time in SSE lanes) gives every ray bit for bit what
+ * kdrt__camera_ray gives it, and writes only the rays of its lane mask: pixel centres, corners,
+ * points outside the image, a far-off eye, masks with holes, n = 4 and 16. */
+static void test_rays_batch(void **state)
+{
+    (void)state;
+    const float eyes[2][3] = {{1, 2, 5}, {3e7f, -2e7f, 1e7f}};
+    const uint32_t sizes[2][2] = {{320, 200}, {7, 3}};
+    uint32_t seed = 12345;
+    for (int e = 0; e < 2; e++)
+        for (int sz = 0; sz < 2; sz++) {
+            kdrt_camera *c = NULL;
+            assert_int_equal(kdrt_camera_create(eyes[e], AT, UP, e ? 10.0f : 60.0f, sizes[sz][0], sizes[sz][1], &c),
+                             KDRT_OK);
+            for (int round = 0; round < 200; round++) {
+                const int n = round & 1 ? 16 : 4;
+                float x[16], y[16];
+                for (int i = 0; i < 16; i++) {
+                    seed = seed * 1664525u + 1013904223u;
+                    const float u = (float)(seed >> 8) / 16777216.0f;   /* [0, 1) */
+                    seed = seed * 1664525u + 1013904223u;
+                    const float v = (float)(seed >> 8) / 16777216.0f;
+                    switch ((round + i) % 4) {
+                    case 0: x[i] = (float)(seed % sizes[sz][0]) + 0.5f; y[i] = (float)(seed % sizes[sz][1]) + 0.5f; break;
+                    case 1: x[i] = u * (float)sizes[sz][0]; y[i] = v * (float)sizes[sz][1]; break;
+                    case 2: x[i] = (u - 0.5f) * 1e4f; y[i] = (v - 0.5f) * 1e4f; break;   /* far outside */
+                    default: x[i] = (float)(i & 1) * (float)sizes[sz][0]; y[i] = (float)(i >> 1 & 1) * (float)sizes[sz][1];
+                    }
+                }
+                seed = seed * 1664525u + 1013904223u;
+                const int lanes = (int)((seed >> 7) & ((1u << n) - 1u));
+                kdrt_ray got[16], want[16];
+                memset(got, 0x5a, sizeof got);
+                memset(want, 0x5a, sizeof want);
+                kdrt__camera_rays(c, n, x, y, lanes, got);
+                for (int i = 0; i < n; i++)
+                    if ((lanes >> i) & 1) kdrt__camera_ray(c, x[i], y[i], &want[i]);
+                assert_memory_equal(got, want, sizeof got);
+            }
+            kdrt_camera_release(c);
+        }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -315,7 +359,7 @@ int main(void)
         cmocka_unit_test(test_rays),           cmocka_unit_test(test_tilt),
         cmocka_unit_test(test_orbit_zoom),
         cmocka_unit_test(test_huge_up),     cmocka_unit_test(test_fit),
-        cmocka_unit_test(test_fit_scene),
+        cmocka_unit_test(test_fit_scene),   cmocka_unit_test(test_rays_batch),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
