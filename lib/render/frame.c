@@ -76,17 +76,29 @@ static void block16_run(const pass *p, uint32_t gx0, uint32_t gy0, uint32_t i, u
                         uint32_t th, float *buf, kdrt__counters *counters)
 {
     const float off = p->kind == PASS_PIXELS ? 0.5f : 0.0f;   /* pixel centres or corners */
+    const bool full = i + 4 <= tw && j + 4 <= th;   /* the whole block inside the tile: most blocks */
     float x[16], y[16], rgb[48];
     uint32_t di[16], dj[16];
-    int lanes = 0;
+    int lanes = full ? 0xffff : 0;
     for (uint32_t k = 0; k < 16; k++) {
         kdrt__block16_lane(k, &di[k], &dj[k]);
         x[k] = (float)(gx0 + i + di[k]) + off;
         y[k] = (float)(gy0 + j + dj[k]) + off;
-        if (i + di[k] < tw && j + dj[k] < th) lanes |= 1 << k;
+        if (!full && i + di[k] < tw && j + dj[k] < th) lanes |= 1 << k;
     }
     counters->primary += kdrt__lane_count(lanes);
     kdrt__trace_camera16(p->ctx, x, y, lanes, rgb, counters);
+    if (full) {
+        /* Row r of the block: lanes k0, k0 + 1 of the sub-block on the left, k0 + 4, k0 + 5 of
+         * the one on the right (kdrt__block16_lane), two pixels each. */
+        for (uint32_t r = 0; r < 4; r++) {
+            float *o = buf + 3 * ((size_t)(j + r) * tw + i);
+            const uint32_t k0 = 8 * (r >> 1) + 2 * (r & 1u);
+            memcpy(o, rgb + 3 * k0, 6 * sizeof(float));
+            memcpy(o + 6, rgb + 3 * (k0 + 4), 6 * sizeof(float));
+        }
+        return;
+    }
     for (uint32_t k = 0; k < 16; k++)
         if ((lanes >> k) & 1) kdrt__v3_copy(buf + 3 * ((size_t)(j + dj[k]) * tw + i + di[k]), rgb + 3 * k);
 }
