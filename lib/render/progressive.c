@@ -304,10 +304,9 @@ static bool cancelled(const int32_t *cancel)
 /* Shade the pixels (x[i], y[i]), i < n <= GROUP, into the canvas as packets (one ray per pixel:
  * one packet of up to sixteen camera rays; n x n samples: kdrt__sample_pixels4 per four pixels);
  * the same colours as one at a time. */
-static void trace_packet(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const uint32_t *x,
-                         const uint32_t *y, uint32_t n, kdrt__counters *counters)
+static void trace_packet(const kdrt__render_ctx *ctx, const uint32_t *x, const uint32_t *y, uint32_t n,
+                         float rgb[3 * GROUP], kdrt__counters *counters)
 {
-    float rgb[3 * GROUP];
     const kdrt_render_options *o = &ctx->opt;
     /* The adaptive mode's levels preview with one centre ray (its own pass comes last); the
      * other modes shade each pixel exactly as kdrt_render() does. */
@@ -329,11 +328,6 @@ static void trace_packet(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const
             kdrt__sample_pixels4(ctx, px, py, (int)((1u << m) - 1u), rgb + 3 * k, counters);
         }
     }
-    for (uint32_t i = 0; i < n; i++) {
-        size_t k = (size_t)y[i] * f->w + x[i];
-        memcpy(f->canvas + 3 * k, rgb + 3 * i, 3 * sizeof(float));
-        f->traced[k]++;
-    }
 }
 
 /* The new pixels of item `item` (grid rows r0 .. r0 + 3, grid columns xa .. xb - 1), skipping
@@ -349,25 +343,31 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
                             uint32_t *y, uint32_t *r)
 {
     uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
-    /* Per grid row of the item: its y, or UINT32_MAX past the grid's end; whether it is a row of
-     * the previous level (old), whose points on old columns are skipped. Decided once per row
-     * and once per column, not per point: in a bunny job frame (callgrind) trace_item went from
-     * 22.8M to 19.5M instructions and from 94K to 49K mispredicted branches. The quads pair the
-     * rows 0-1 and 2-3: KDRT__BLOCK must be even (kdrt__item_rows_even). */
-    uint32_t ry[KDRT__BLOCK];
-    bool old_row[KDRT__BLOCK];
+    /* Which points of the item's rows are inside the grid and which rows and columns belong to
+     * the previous level (old, skipped where an old row meets an old column) is decided once per
+     * row and once per column, not per point (callgrind, bunny job frame: trace_item 22.8M ->
+     * 19.5M instructions and 94K -> 49K mispredicted branches; with the masks below and
+     * trace_item's single write loop, 18.3M). The quads pair the rows 0-1 and 2-3: KDRT__BLOCK
+     * must be even (kdrt__item_rows_even). */
+    /* Bit k = 2 dj + c of these masks is point c (0 left, 1 right) of grid row dj of a quad column. */
+    uint32_t ry[KDRT__BLOCK], rows_in = 0, rows_old = 0;
     for (uint32_t dj = 0; dj < KDRT__BLOCK; dj++) {
-        ry[dj] = r0 + dj < f->gy_n ? f->gy[r0 + dj] : UINT32_MAX;
-        old_row[dj] = !p->first && ry[dj] != UINT32_MAX && on_grid(ry[dj], f->h, s2);
+        if (r0 + dj >= f->gy_n) continue;
+        ry[dj] = f->gy[r0 + dj];
+        rows_in |= 3u << (2 * dj);
+        if (!p->first && on_grid(ry[dj], f->h, s2)) rows_old |= 3u << (2 * dj);
     }
+    const uint32_t left = 0x55u & ((1u << (2 * KDRT__BLOCK)) - 1u), right = left << 1;
     for (uint32_t qc = ca; qc < cb; qc += 2) {
-        uint32_t cx[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : UINT32_MAX};
-        bool old_col[2] = {!p->first && on_grid(cx[0], f->w, s2),
-                           !p->first && cx[1] != UINT32_MAX && on_grid(cx[1], f->w, s2)};
-        for (uint32_t k = 0; k < 2 * KDRT__BLOCK; k++) {   /* a quad of rows 0-1, then of rows 2-3 */
-            uint32_t c = k & 1u, dj = k >> 1;
-            if (cx[c] == UINT32_MAX || ry[dj] == UINT32_MAX || (old_col[c] && old_row[dj])) continue;
-            x[g] = cx[c];
+        const uint32_t cx[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : 0};
+        const uint32_t cols_in = left | (qc + 1 < cb ? right : 0);
+        const uint32_t cols_old = p->first ? 0
+                                           : (on_grid(cx[0], f->w, s2) ? left : 0) |
+                                                 (qc + 1 < cb && on_grid(cx[1], f->w, s2) ? right : 0);
+        /* a quad of rows 0-1, then of rows 2-3: the points in increasing k */
+        for (uint32_t keep = rows_in & cols_in & ~(rows_old & cols_old); keep; keep &= keep - 1) {
+            const uint32_t k = (uint32_t)__builtin_ctz(keep), dj = k >> 1;
+            x[g] = cx[k & 1u];
             y[g] = ry[dj];
             r[g] = dj;
             g++;
@@ -391,11 +391,16 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
     for (uint32_t i = 0; i < n; i += GROUP) {
         uint32_t g = n - i < GROUP ? n - i : GROUP;
         if (cancelled(cancel)) return false;
-        trace_packet(ctx, f, gx + i, gy + i, g, counters);
+        float rgb[3 * GROUP];
+        trace_packet(ctx, gx + i, gy + i, g, rgb, counters);
         double t1 = kdrt__now();
         float per = (float)((t1 - t) / g);
+        /* the writes are timed with the next run */
         for (uint32_t k = i; k < i + g; k++) {
-            f->cost[(size_t)gy[k] * w + gx[k]] = per;
+            size_t at = (size_t)gy[k] * w + gx[k];
+            memcpy(f->canvas + 3 * at, rgb + 3 * (k - i), 3 * sizeof(float));
+            f->traced[at]++;
+            f->cost[at] = per;
             row_time[gr[k]] += per;
             row_n[gr[k]]++;
         }
