@@ -304,18 +304,13 @@ static bool cancelled(const int32_t *cancel)
 /* Shade the pixels (x[i], y[i]), i < n <= GROUP, into the canvas as packets (one ray per pixel:
  * one packet of up to sixteen camera rays; n x n samples: kdrt__sample_pixels4 per four pixels);
  * the same colours as one at a time. */
-static void trace_packet(const kdrt__render_ctx *ctx, const uint32_t *x, const uint32_t *y, uint32_t n,
-                         float rgb[3 * GROUP], kdrt__counters *counters)
+static void trace_packet(const kdrt__render_ctx *ctx, const uint32_t *x, const uint32_t *y, const float *cx,
+                         const float *cy, uint32_t n, float rgb[3 * GROUP], kdrt__counters *counters)
 {
     const kdrt_render_options *o = &ctx->opt;
     /* The adaptive mode's levels preview with one centre ray (its own pass comes last); the
      * other modes shade each pixel exactly as kdrt_render() does. */
     if (o->aa_mode == KDRT_AA_ADAPTIVE || o->aa_mode == KDRT_AA_OFF || o->aa_grid <= 1) {
-        float cx[16], cy[16];
-        for (uint32_t i = 0; i < 16; i++) {
-            cx[i] = (float)x[i < n ? i : 0] + 0.5f;
-            cy[i] = (float)y[i < n ? i : 0] + 0.5f;
-        }
         counters->primary += n;
         kdrt__trace_camera16(ctx, cx, cy, (int)((1u << n) - 1u), rgb, counters);
     } else {
@@ -337,17 +332,18 @@ static void trace_packet(const kdrt__render_ctx *ctx, const uint32_t *x, const u
  * last one full: at the first level a run is a 4 x 4 block, kdrt_render()'s own packet; at the
  * others, where a quad has three new points, a run covers 5 1/3 quads (about 6 x 4 grid points).
  * Packets of the 12 new points of each 4 x 4 block cost about as much as full ones (the walk is
- * shared), which made the job's levels 1.3 - 1.5 times kdrt_render()'s cost per pixel. Into x, y
- * and their rows in the item r; returns how many. */
+ * shared), which made the job's levels 1.3 - 1.5 times kdrt_render()'s cost per pixel. Into x, y,
+ * their rows in the item r and their pixel centres cx, cy (repeated up to a whole number of
+ * packets); returns how many. */
 static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t item, uint32_t *x,
-                            uint32_t *y, uint32_t *r)
+                            uint32_t *y, uint32_t *r, float *cx, float *cy)
 {
     uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
     /* Which points of the item's rows are inside the grid and which rows and columns belong to
      * the previous level (old, skipped where an old row meets an old column) is decided once per
      * row and once per column, not per point (callgrind, bunny job frame: trace_item 22.8M ->
      * 19.5M instructions and 94K -> 49K mispredicted branches; with the masks below and
-     * trace_item's single write loop, 18.3M). The quads pair the rows 0-1 and 2-3: KDRT__BLOCK
+     * trace_item's single write loop, 18.3M; with the pixel centres made here, 16.9M). The quads pair the rows 0-1 and 2-3: KDRT__BLOCK
      * must be even (kdrt__item_rows_even). */
     /* Bit k = 2 dj + c of these masks is point c (0 left, 1 right) of grid row dj of a quad column. */
     uint32_t ry[KDRT__BLOCK], rows_in = 0, rows_old = 0;
@@ -359,25 +355,33 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
     }
     const uint32_t left = 0x55u & ((1u << (2 * KDRT__BLOCK)) - 1u), right = left << 1;
     for (uint32_t qc = ca; qc < cb; qc += 2) {
-        const uint32_t cx[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : 0};
+        const uint32_t col[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : 0};
         const uint32_t cols_in = left | (qc + 1 < cb ? right : 0);
         const uint32_t cols_old = p->first ? 0
-                                           : (on_grid(cx[0], f->w, s2) ? left : 0) |
-                                                 (qc + 1 < cb && on_grid(cx[1], f->w, s2) ? right : 0);
+                                           : (on_grid(col[0], f->w, s2) ? left : 0) |
+                                                 (qc + 1 < cb && on_grid(col[1], f->w, s2) ? right : 0);
         /* a quad of rows 0-1, then of rows 2-3: the points in increasing k */
         for (uint32_t keep = rows_in & cols_in & ~(rows_old & cols_old); keep; keep &= keep - 1) {
             const uint32_t k = (uint32_t)__builtin_ctz(keep), dj = k >> 1;
-            x[g] = cx[k & 1u];
+            x[g] = col[k & 1u];
             y[g] = ry[dj];
             r[g] = dj;
+            cx[g] = (float)x[g] + 0.5f;
+            cy[g] = (float)y[g] + 0.5f;
             g++;
         }
+    }
+    /* Pixel centres up to a whole packet: the last run's unused lanes repeat the first point. */
+    for (uint32_t k = g; g && k % GROUP; k++) {
+        cx[k] = cx[0];
+        cy[k] = cy[0];
     }
     return g;
 }
 
-/* item_pixels' quads take the item's grid rows two by two. */
+/* item_pixels' quads take the item's grid rows two by two, and its centres fill whole packets. */
 typedef char kdrt__item_rows_even[KDRT__BLOCK % 2 == 0 ? 1 : -1];
+typedef char kdrt__item_whole_packets[KDRT__BLOCK * KDRT__ITEM_COLS % GROUP == 0 ? 1 : -1];
 
 static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
                        uint32_t item, const int32_t *cancel, kdrt__counters *counters)
@@ -386,13 +390,14 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
     double row_time[KDRT__BLOCK] = {0.0}, t = kdrt__now();
     uint32_t row_n[KDRT__BLOCK] = {0};
     uint32_t gx[KDRT__BLOCK * KDRT__ITEM_COLS], gy[KDRT__BLOCK * KDRT__ITEM_COLS], gr[KDRT__BLOCK * KDRT__ITEM_COLS];
-    uint32_t n = item_pixels(f, p, item, gx, gy, gr);
+    float cx[KDRT__BLOCK * KDRT__ITEM_COLS], cy[KDRT__BLOCK * KDRT__ITEM_COLS];   /* whole packets */
+    uint32_t n = item_pixels(f, p, item, gx, gy, gr, cx, cy);
     /* Each run of sixteen is traced as one packet and timed together. */
     for (uint32_t i = 0; i < n; i += GROUP) {
         uint32_t g = n - i < GROUP ? n - i : GROUP;
         if (cancelled(cancel)) return false;
         float rgb[3 * GROUP];
-        trace_packet(ctx, gx + i, gy + i, g, rgb, counters);
+        trace_packet(ctx, gx + i, gy + i, cx + i, cy + i, g, rgb, counters);
         double t1 = kdrt__now();
         float per = (float)((t1 - t) / g);
         /* the writes are timed with the next run */
