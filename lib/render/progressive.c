@@ -339,12 +339,12 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
                             uint32_t *y, uint32_t *r, float *cx, float *cy)
 {
     uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
-    /* Which points of the item's rows are inside the grid and which rows and columns belong to
-     * the previous level (old, skipped where an old row meets an old column) is decided once per
-     * row and once per column, not per point (callgrind, bunny job frame: trace_item 22.8M ->
-     * 19.5M instructions and 94K -> 49K mispredicted branches; with the masks below and
-     * trace_item's single write loop, 18.3M; with the pixel centres made here, 16.9M). The quads pair the rows 0-1 and 2-3: KDRT__BLOCK
-     * must be even (kdrt__item_rows_even). */
+    /* Which points of the item's rows are inside the grid and which rows and columns belong to the
+     * previous level (old, skipped where an old row meets an old column) is decided once per row
+     * and once per column, not per point (callgrind, bunny job frame: trace_item 22.8M -> 19.5M
+     * instructions and 94K -> 49K mispredicted branches; with the masks below and trace_item's
+     * single write loop, 18.3M; with the pixel centres made here, 16.9M). The quads pair the rows
+     * 0-1 and 2-3: KDRT__BLOCK must be even (kdrt__item_rows_even). */
     /* Bit k = 2 dj + c of these masks is point c (0 left, 1 right) of grid row dj of a quad column. */
     uint32_t ry[KDRT__BLOCK], rows_in = 0, rows_old = 0;
     for (uint32_t dj = 0; dj < KDRT__BLOCK; dj++) {
