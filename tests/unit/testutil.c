@@ -1,6 +1,7 @@
 /* testutil.c - locating shared scenes and temporary files for the unit tests. */
 #include "testutil.h"
 
+#include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <sys/stat.h>
@@ -31,16 +32,39 @@ const char *kdrt_test_source_path(const char *name, char *buf, size_t size)
     return buf;
 }
 
+static char tmp_dir[256];
+
+static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
+{
+    (void)st;
+    (void)flag;
+    (void)ftw;
+    if (remove(path) != 0) perror(path);
+    return 0;
+}
+
+/* At exit: the directory and everything the tests left in it, unless KDRT_TEST_KEEP is set (then
+ * its path is printed, for a look at what a failing test wrote). */
+static void remove_tmpdir(void)
+{
+    const char *keep = getenv("KDRT_TEST_KEEP");
+    if (keep && *keep) {
+        fprintf(stderr, "KDRT_TEST_KEEP: test files kept in %s\n", tmp_dir);
+        return;
+    }
+    nftw(tmp_dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+}
+
 const char *kdrt_test_tmpdir(void)
 {
-    static char dir[256];
-    if (!dir[0]) {
+    if (!tmp_dir[0]) {
         const char *base = getenv("TMPDIR");
-        snprintf(dir, sizeof dir, "%s/kdrt-test-XXXXXX", base && *base ? base : "/tmp");
-        if (!mkdtemp(dir)) {
+        snprintf(tmp_dir, sizeof tmp_dir, "%s/kdrt-test-XXXXXX", base && *base ? base : "/tmp");
+        if (!mkdtemp(tmp_dir)) {
             perror("mkdtemp");
             abort();
         }
+        atexit(remove_tmpdir);
     }
-    return dir;
+    return tmp_dir;
 }

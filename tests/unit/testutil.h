@@ -12,7 +12,8 @@ const char *kdrt_test_scene_path(const char *name, char *buf, size_t size);
 /* Path of a file under the source tree (e.g. "tests/golden/x.kdtree"). */
 const char *kdrt_test_source_path(const char *name, char *buf, size_t size);
 
-/* A fresh temporary directory for this test process (removed by the OS's tmp cleaning). */
+/* A fresh temporary directory for this test process ($TMPDIR or /tmp), removed with its contents
+ * when the process exits normally; set KDRT_TEST_KEEP=1 to keep it. */
 const char *kdrt_test_tmpdir(void);
 
 #endif
