@@ -20,3 +20,8 @@ bench_embree_secondary = executable('bench_embree_secondary', 'bench_embree_seco
 # Progressive render jobs against one-shot kdrt_render: level times, balance, accuracy, latency.
 bench_progressive = executable('bench_progressive', 'bench_progressive.c',
   dependencies: [kdrt_dep, m_dep, thread_dep])
+
+# The progressive job's ray order by itself: primary rays dense and in level order, libkdrt's
+# tracers and (when found) Embree's (docs/progressive-cost.md).
+bench_level_order = executable('bench_level_order', 'bench_level_order.c', c_args: bench_rays_args,
+  dependencies: [kdrt_internal_dep, embree_dep, m_dep])

@@ -1,0 +1,470 @@
+/* bench_level_order.c - what the progressive job's level order costs a ray tracer by itself.
+ *
+ *     bench_level_order SCENE.obj[.gz] [REPS [WARMUP]]     (defaults 41 and 2)
+ *
+ * Primary rays only (closest hit, no shading), the 512 x 512 pixel centres of bench_progressive's
+ * view, one thread, traced in two orders that hold the same 262144 rays:
+ *   D  dense: 4 x 4 pixel blocks row-major, in a block its 2 x 2 quads row-major (lanes TL TR BL
+ *      BR), as kdrt_render() packs them;
+ *   L  level order, as a kdrt_job frame traces them (lib/render/progressive.c): levels 32, 16, 8,
+ *      4, 2, 1 one after the other, level s being the points of the s-grid off the 2s-grid; in a
+ *      level, items of 4 grid rows x 16 grid columns in tiles of 16 x 16 grid points, in an item
+ *      its new points quad column by quad column, cut into runs of 16 (one packet each). The
+ *      grid here is the multiples of s only (the job adds the last row and column, 511).
+ * Tracers: K16 kdrt__intersect16, the renderer's 16-ray packets (a short run masked); K4 the
+ * public kdrt_tree_intersect_batch (threads 1; consecutive rays four at a time), one call per
+ * level in L, one for all in D; K1 kdrt_tree_intersect, one ray at a time; and with Embree 3
+ * (built with -DKDRT_HAVE_EMBREE, as meson does when it finds libembree3): E1 rtcIntersect1 and
+ * E16 rtcIntersect16 on the same packets, device "threads=1", RTC_BUILD_QUALITY_HIGH.
+ * Timed: each whole pass (rays precomputed, results stored in sequence order), REPS times after
+ * WARMUP untimed ones, D and L alternating which goes first; the minimum and the median per ray
+ * are printed with L / D. Every tracer must give every ray the same hit in both orders (checked
+ * bit for bit; a difference is reported and fails the run), and every pixel must be in L once.
+ *
+ * Why: bench_progressive shows a job frame costing 1.2 - 1.3 x the one-shot render on bunny and
+ * dragon-1600k. This separates the share that the ray order itself costs, and shows whether a
+ * production tracer pays it too (docs/progressive-cost.md, "Session 10").
+ */
+#define _POSIX_C_SOURCE 200809L
+#include "kdrt.h"
+#include "kdtree/traverse.h"
+
+#ifdef KDRT_HAVE_EMBREE
+#  include <embree3/rtcore.h>
+#endif
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#define W 512
+#define H 512
+#define N (W * H)
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+typedef struct order {
+    const char *name;
+    uint32_t n;
+    uint32_t *pix;       /* pixel index y*W+x of each ray in sequence */
+    kdrt_ray *rays;      /* AoS */
+    float *org, *dir, *tnear, *tfar; /* SoA for batch */
+    uint32_t npk;        /* packets: [pk_start[i], pk_start[i]+pk_n[i]) */
+    uint32_t *pk_start, *pk_n;
+    uint32_t ncall;      /* batch calls (KB): [call_start[i], +call_n[i]) */
+    uint32_t call_start[8], call_n[8];
+} order;
+
+static void *xmalloc(size_t n)
+{
+    void *p = malloc(n);
+    if (!p) { fprintf(stderr, "oom\n"); exit(1); }
+    return p;
+}
+
+static void order_alloc(order *o, const char *name)
+{
+    o->name = name;
+    o->n = 0;
+    o->pix = xmalloc(N * sizeof(uint32_t));
+    o->rays = xmalloc(N * sizeof(kdrt_ray));
+    o->org = xmalloc(3 * N * sizeof(float));
+    o->dir = xmalloc(3 * N * sizeof(float));
+    o->tnear = xmalloc(N * sizeof(float));
+    o->tfar = xmalloc(N * sizeof(float));
+    o->pk_start = xmalloc(N * sizeof(uint32_t));
+    o->pk_n = xmalloc(N * sizeof(uint32_t));
+    o->npk = 0;
+    o->ncall = 0;
+}
+
+static void push(order *o, uint32_t x, uint32_t y) { o->pix[o->n++] = y * W + x; }
+
+static void packet_begin(order *o) { o->pk_start[o->npk] = o->n; o->pk_n[o->npk] = 0; }
+static void packet_end(order *o)
+{
+    o->pk_n[o->npk] = o->n - o->pk_start[o->npk];
+    if (o->pk_n[o->npk]) o->npk++;
+}
+
+static void make_dense(order *o)
+{
+    order_alloc(o, "D");
+    o->call_start[0] = 0;
+    for (uint32_t by = 0; by < H; by += 4)
+        for (uint32_t bx = 0; bx < W; bx += 4) {
+            packet_begin(o);
+            for (uint32_t qy = 0; qy < 4; qy += 2)
+                for (uint32_t qx = 0; qx < 4; qx += 2) {
+                    push(o, bx + qx, by + qy);
+                    push(o, bx + qx + 1, by + qy);
+                    push(o, bx + qx, by + qy + 1);
+                    push(o, bx + qx + 1, by + qy + 1);
+                }
+            packet_end(o);
+        }
+    o->call_n[0] = o->n;
+    o->ncall = 1;
+}
+
+static void make_levels(order *o)
+{
+    order_alloc(o, "L");
+    for (uint32_t s = 32; s >= 1; s /= 2) {
+        const int first = s == 32;
+        const uint32_t gw = W / s, gh = H / s; /* grid columns / rows (ignoring the 511 edge) */
+        o->call_start[o->ncall] = o->n;
+        for (uint32_t band = 0; band < gh; band += 16)
+            for (uint32_t ca = 0; ca < gw; ca += 16)
+                for (uint32_t r0 = band; r0 < gh && r0 < band + 16; r0 += 4) {
+                    /* one item: grid rows r0..r0+3, grid columns ca..ca+15 */
+                    uint32_t seq[64], g = 0;
+                    for (uint32_t qc = ca; qc < ca + 16; qc += 2)
+                        for (uint32_t qr = r0; qr < r0 + 4; qr += 2) {
+                            const uint32_t pc[4] = {qc, qc + 1, qc, qc + 1};
+                            const uint32_t pr[4] = {qr, qr, qr + 1, qr + 1};
+                            for (int k = 0; k < 4; k++) {
+                                if (pc[k] >= gw || pr[k] >= gh) continue;
+                                /* traced at a coarser level: both pixel coordinates on the 2s grid */
+                                if (!first && pc[k] % 2 == 0 && pr[k] % 2 == 0) continue;
+                                seq[g++] = (pr[k] * s) * W + pc[k] * s;
+                            }
+                        }
+                    for (uint32_t i = 0; i < g; i += 16) {
+                        packet_begin(o);
+                        for (uint32_t k = i; k < g && k < i + 16; k++) o->pix[o->n++] = seq[k];
+                        packet_end(o);
+                    }
+                }
+        o->call_n[o->ncall] = o->n - o->call_start[o->ncall];
+        o->ncall++;
+        if (s == 1) break;
+    }
+}
+
+static void fill_rays(order *o, const kdrt_camera *cam)
+{
+    for (uint32_t i = 0; i < o->n; i++) {
+        uint32_t x = o->pix[i] % W, y = o->pix[i] / W;
+        kdrt_ray r;
+        if (kdrt_camera_ray(cam, (float)x + 0.5f, (float)y + 0.5f, &r) != KDRT_OK) exit(2);
+        o->rays[i] = r;
+        for (int a = 0; a < 3; a++) {
+            o->org[3 * i + a] = r.org[a];
+            o->dir[3 * i + a] = r.dir[a];
+        }
+        o->tnear[i] = r.tnear;
+        o->tfar[i] = r.tfar;
+    }
+}
+
+/* results in sequence order */
+typedef struct res { float *t; uint32_t *prim; float *u, *v; } res;
+
+static void res_alloc(res *r)
+{
+    r->t = xmalloc(N * sizeof(float));
+    r->prim = xmalloc(N * sizeof(uint32_t));
+    r->u = xmalloc(N * sizeof(float));
+    r->v = xmalloc(N * sizeof(float));
+}
+
+/* The tracers; the Embree ones only when built with it. */
+enum { T_K16, T_K4, T_K1,
+#ifdef KDRT_HAVE_EMBREE
+       T_E1, T_E16,
+#endif
+       T_COUNT };
+static const char *tname[T_COUNT] = {"K16 kdrt__intersect16", "K4 kdrt_tree_intersect_batch", "K1 kdrt_tree_intersect",
+#ifdef KDRT_HAVE_EMBREE
+                                     "E1 rtcIntersect1", "E16 rtcIntersect16",
+#endif
+};
+
+#ifdef KDRT_HAVE_EMBREE
+typedef RTCScene embree_scene;
+#else
+typedef void *embree_scene;
+#endif
+
+static void trace(int t, const order *o, embree_scene es, const kdrt_tree *tree, res *r)
+{
+    (void)es;
+    switch (t) {
+    case T_K16: {
+        for (uint32_t p = 0; p < o->npk; p++) {
+            const uint32_t s0 = o->pk_start[p], m = o->pk_n[p];
+            kdrt_ray rays[16];
+            kdrt_hit hits[16];
+            for (uint32_t k = 0; k < 16; k++) rays[k] = o->rays[s0 + (k < m ? k : 0)];
+            kdrt__intersect16(tree, rays, (int)((1u << m) - 1u), hits);
+            for (uint32_t k = 0; k < m; k++) {
+                r->t[s0 + k] = hits[k].t, r->prim[s0 + k] = hits[k].prim;
+                r->u[s0 + k] = hits[k].u, r->v[s0 + k] = hits[k].v;
+            }
+        }
+        break;
+    }
+    case T_K4: {
+        for (uint32_t c = 0; c < o->ncall; c++) {
+            const uint32_t s0 = o->call_start[c], m = o->call_n[c];
+            kdrt_ray_batch b;
+            b.count = m;
+            b.org = o->org + 3 * (size_t)s0;
+            b.dir = o->dir + 3 * (size_t)s0;
+            b.tnear = o->tnear + s0;
+            b.tfar = o->tfar + s0;
+            b.tnear_all = 0.0f;
+            b.tfar_all = INFINITY;
+            if (kdrt_tree_intersect_batch(tree, &b, r->t + s0, r->prim + s0, r->u + s0, r->v + s0, 1) != KDRT_OK) {
+                fprintf(stderr, "batch failed: %s\n", kdrt_last_error());
+                exit(3);
+            }
+        }
+        break;
+    }
+    case T_K1: {
+        for (uint32_t i = 0; i < o->n; i++) {
+            kdrt_hit h;
+            kdrt_tree_intersect(tree, &o->rays[i], &h);
+            r->t[i] = h.t, r->prim[i] = h.prim, r->u[i] = h.u, r->v[i] = h.v;
+        }
+        break;
+    }
+#ifdef KDRT_HAVE_EMBREE
+    case T_E1: {
+        struct RTCIntersectContext ictx;
+        rtcInitIntersectContext(&ictx);
+        for (uint32_t i = 0; i < o->n; i++) {
+            const kdrt_ray *q = &o->rays[i];
+            struct RTCRayHit rh;
+            rh.ray.org_x = q->org[0], rh.ray.org_y = q->org[1], rh.ray.org_z = q->org[2];
+            rh.ray.dir_x = q->dir[0], rh.ray.dir_y = q->dir[1], rh.ray.dir_z = q->dir[2];
+            rh.ray.tnear = q->tnear, rh.ray.tfar = q->tfar, rh.ray.time = 0.0f;
+            rh.ray.mask = 0xffffffffu, rh.ray.id = 0, rh.ray.flags = 0;
+            rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+            rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+            rtcIntersect1(es, &ictx, &rh);
+            int found = rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
+            r->t[i] = found ? rh.ray.tfar : INFINITY;
+            r->prim[i] = found ? rh.hit.primID : KDRT_INVALID_ID;
+            r->u[i] = rh.hit.u;
+            r->v[i] = rh.hit.v;
+        }
+        break;
+    }
+    case T_E16: {
+        struct RTCIntersectContext ictx;
+        rtcInitIntersectContext(&ictx);
+        struct RTCRayHit16 rh __attribute__((aligned(64)));
+        int valid[16] __attribute__((aligned(64)));
+        for (uint32_t p = 0; p < o->npk; p++) {
+            const uint32_t s0 = o->pk_start[p], m = o->pk_n[p];
+            for (uint32_t k = 0; k < 16; k++) {
+                const kdrt_ray *q = &o->rays[s0 + (k < m ? k : 0)];
+                valid[k] = k < m ? -1 : 0;
+                rh.ray.org_x[k] = q->org[0], rh.ray.org_y[k] = q->org[1], rh.ray.org_z[k] = q->org[2];
+                rh.ray.dir_x[k] = q->dir[0], rh.ray.dir_y[k] = q->dir[1], rh.ray.dir_z[k] = q->dir[2];
+                rh.ray.tnear[k] = q->tnear, rh.ray.tfar[k] = q->tfar, rh.ray.time[k] = 0.0f;
+                rh.ray.mask[k] = 0xffffffffu, rh.ray.id[k] = k, rh.ray.flags[k] = 0;
+                rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+                rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+            }
+            rtcIntersect16(valid, es, &ictx, &rh);
+            for (uint32_t k = 0; k < m; k++) {
+                int found = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
+                r->t[s0 + k] = found ? rh.ray.tfar[k] : INFINITY;
+                r->prim[s0 + k] = found ? rh.hit.primID[k] : KDRT_INVALID_ID;
+                r->u[s0 + k] = rh.hit.u[k];
+                r->v[s0 + k] = rh.hit.v[k];
+            }
+        }
+        break;
+    }
+#endif
+    }
+}
+
+static void loadavg(char *buf, size_t n)
+{
+    FILE *f = fopen("/proc/loadavg", "r");
+    buf[0] = 0;
+    if (f) {
+        if (!fgets(buf, (int)n, f)) buf[0] = 0;
+        fclose(f);
+    }
+    size_t l = strlen(buf);
+    if (l && buf[l - 1] == '\n') buf[l - 1] = 0;
+}
+
+static int cmpd(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2) { fprintf(stderr, "usage: bench_level_order SCENE [REPS [WARMUP]]\n"); return 1; }
+    int reps = argc > 2 ? atoi(argv[2]) : 41, warm = argc > 3 ? atoi(argv[3]) : 2;
+    if (reps > 200) reps = 200;
+    if (reps < 1) reps = 1;
+    if (warm < 0) warm = 0;
+    char la[128];
+    loadavg(la, sizeof la);
+    printf("scene %s\nloadavg before: %s\n", argv[1], la);
+
+    kdrt_scene *scene = NULL;
+    if (kdrt_scene_load(argv[1], NULL, &scene) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return 1; }
+    kdrt_build_options bo;
+    kdrt_build_options_init(&bo);
+    kdrt_tree *tree = NULL;
+    double t0 = now();
+    if (kdrt_tree_build(scene, &bo, &tree) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return 1; }
+    double tb = now() - t0;
+    kdrt_scene_info si;
+    kdrt_scene_get_info(scene, &si);
+    printf("triangles %llu, kdrt build %.2f s\n", (unsigned long long)si.triangle_count, tb);
+
+    /* camera: bench_progressive.c fit_camera() */
+    float c[3], eye[3], up[3] = {0, 1, 0}, d[3] = {0, 0.35f, 1};
+    for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
+    for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
+    kdrt_camera *cam = NULL;
+    if (kdrt_camera_create(eye, c, up, 45.0f, W, H, &cam) != KDRT_OK) return 1;
+    kdrt_camera_fit_scene(cam, kdrt_tree_scene(tree));
+
+#ifdef KDRT_HAVE_EMBREE
+    RTCDevice dev = rtcNewDevice("threads=1");
+    if (!dev) { fprintf(stderr, "rtcNewDevice failed\n"); return 1; }
+    printf("embree version %ld, native ray16 %ld, ray8 %ld, ray4 %ld, backface culling %ld\n",
+           (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_VERSION),
+           (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED),
+           (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY8_SUPPORTED),
+           (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY4_SUPPORTED),
+           (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_BACKFACE_CULLING_ENABLED));
+    const float *pos;
+    const uint32_t *idx;
+    kdrt_scene_get_arrays(scene, &pos, &idx);
+    t0 = now();
+    RTCScene es = rtcNewScene(dev);
+    rtcSetSceneFlags(es, RTC_SCENE_FLAG_NONE);
+    rtcSetSceneBuildQuality(es, RTC_BUILD_QUALITY_HIGH);
+    RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
+    rtcSetGeometryBuildQuality(g, RTC_BUILD_QUALITY_HIGH);
+    float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+                                        (size_t)si.vertex_count);
+    uint32_t *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
+                                           (size_t)si.triangle_count);
+    memcpy(vb, pos, 3 * sizeof(float) * (size_t)si.vertex_count);
+    memcpy(ib, idx, 3 * sizeof(uint32_t) * (size_t)si.triangle_count);
+    rtcCommitGeometry(g);
+    rtcAttachGeometry(es, g);
+    rtcReleaseGeometry(g);
+    rtcCommitScene(es);
+    printf("embree build %.2f s\n", now() - t0);
+#else
+    embree_scene es = NULL;
+    printf("built without Embree: libkdrt tracers only\n");
+#endif
+
+    order ord[2];
+    make_dense(&ord[0]);
+    make_levels(&ord[1]);
+    for (int k = 0; k < 2; k++) {
+        if (ord[k].n != N) { fprintf(stderr, "order %s has %u rays\n", ord[k].name, ord[k].n); return 1; }
+        fill_rays(&ord[k], cam);
+    }
+    /* each pixel exactly once in L */
+    {
+        uint8_t *seen = calloc(N, 1);
+        for (uint32_t i = 0; i < N; i++) seen[ord[1].pix[i]]++;
+        for (uint32_t i = 0; i < N; i++)
+            if (seen[i] != 1) { fprintf(stderr, "pixel %u seen %u times\n", i, seen[i]); return 1; }
+        free(seen);
+        uint32_t hist[17] = {0};
+        for (uint32_t p = 0; p < ord[1].npk; p++) hist[ord[1].pk_n[p]]++;
+        printf("packets D %u (all 16), L %u:", ord[0].npk, ord[1].npk);
+        for (int k = 0; k <= 16; k++) if (hist[k]) printf(" %u x %d", hist[k], k);
+        printf("\nL levels:");
+        for (uint32_t c2 = 0; c2 < ord[1].ncall; c2++) printf(" %u", ord[1].call_n[c2]);
+        printf("\n");
+    }
+
+    res r[T_COUNT][2];
+    for (int t = 0; t < T_COUNT; t++)
+        for (int k = 0; k < 2; k++) res_alloc(&r[t][k]);
+    static double tm[T_COUNT][2][200];
+    for (int rep = -warm; rep < reps; rep++)
+        for (int t = 0; t < T_COUNT; t++)
+            for (int j = 0; j < 2; j++) {
+                int k = ((rep + t) & 1) ? 1 - j : j; /* alternate which order goes first */
+                double a = now();
+                trace(t, &ord[k], es, tree, &r[t][k]);
+                double b = now();
+                if (rep >= 0) tm[t][k][rep] = b - a;
+            }
+    loadavg(la, sizeof la);
+
+    /* scatter to pixels for agreement */
+    static uint32_t prim_px[T_COUNT][2][N];
+    static float t_px[T_COUNT][2][N];
+    uint32_t miss[T_COUNT] = {0};
+    int bad = 0;
+    for (int t = 0; t < T_COUNT; t++)
+        for (int k = 0; k < 2; k++)
+            for (uint32_t i = 0; i < N; i++) {
+                prim_px[t][k][ord[k].pix[i]] = r[t][k].prim[i];
+                t_px[t][k][ord[k].pix[i]] = r[t][k].t[i];
+                if (k == 0 && r[t][k].prim[i] == KDRT_INVALID_ID) miss[t]++;
+            }
+
+    printf("\n%-24s %9s %9s %7s | %9s %9s %7s | %s\n", "tracer", "D min", "L min", "L/D", "D med",
+           "L med", "L/D", "D-vs-L agreement (prim, t bitwise); misses");
+    for (int t = 0; t < T_COUNT; t++) {
+        double mn[2], md[2];
+        for (int k = 0; k < 2; k++) {
+            double s[200];
+            memcpy(s, tm[t][k], reps * sizeof(double));
+            qsort(s, reps, sizeof(double), cmpd);
+            mn[k] = s[0] * 1e9 / N;
+            md[k] = (reps % 2 ? s[reps / 2] : 0.5 * (s[reps / 2 - 1] + s[reps / 2])) * 1e9 / N;
+        }
+        uint32_t ap = 0, at = 0;
+        for (uint32_t i = 0; i < N; i++) {
+            ap += prim_px[t][0][i] == prim_px[t][1][i];
+            at += memcmp(&t_px[t][0][i], &t_px[t][1][i], sizeof(float)) == 0;
+        }
+        if (ap != N || at != N) bad = 1;
+        printf("%-24s %9.1f %9.1f %7.3f | %9.1f %9.1f %7.3f | prim %.4f%% t %.4f%%; misses %u\n", tname[t], mn[0],
+               mn[1], mn[1] / mn[0], md[0], md[1], md[1] / md[0], 100.0 * ap / N, 100.0 * at / N, miss[t]);
+    }
+    /* cross-tracer (D order): libkdrt's three must agree exactly; Embree's hits are its own */
+    printf("\nsame triangle as K1 (D order):");
+    for (int t = 0; t < T_COUNT; t++) {
+        if (t == T_K1) continue;
+        uint32_t a = 0;
+        for (uint32_t i = 0; i < N; i++) a += prim_px[t][0][i] == prim_px[T_K1][0][i];
+        printf(" %s %.4f%%", tname[t], 100.0 * a / N);
+        if (t < T_K1 && a != N) bad = 1;
+    }
+    printf("\nreps %d (min over them), warm-up %d\nloadavg after: %s\n", reps, warm, la);
+
+#ifdef KDRT_HAVE_EMBREE
+    rtcReleaseScene(es);
+    rtcReleaseDevice(dev);
+#endif
+    kdrt_camera_release(cam);
+    kdrt_tree_release(tree);
+    kdrt_scene_release(scene);
+    if (bad) fprintf(stderr, "bench_level_order: the hits differ between orders or libkdrt tracers\n");
+    return bad;
+}
