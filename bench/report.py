@@ -221,6 +221,38 @@ def progressive_table(doc, lines):
         lines.append(table(["spacing", "pixels", "job ns/px", "one-shot ns/px"], rows) + "\n")
 
 
+def levelorder_section(docs, lines):
+    """bench_level_order: the same primary rays traced densely and in a job frame's level order,
+    by libkdrt's tracers and Embree's (tests/bench/bench_level_order.c)."""
+    doc = docs.get("levelorder")
+    res = (doc or {}).get("result") or []
+    if not res:
+        return
+    lines.append("### bench_level_order\n")
+    lines.append("From " + provenance(doc) + "; raw JSON in `bench/results/levelorder.json`.\n")
+    lines.append("Primary rays only (closest hit, no shading) of bench_progressive's view, one "
+                 "thread: the same 262144 rays traced densely (`kdrt_render()`'s 4 x 4 packets) and "
+                 "in a job frame's level order (levels 32 ... 1, the job's packets of 16). "
+                 "Nanoseconds per ray, minimum of the runs with the median in brackets; level / "
+                 "dense is the ratio of the minima. \"Same hits\": every ray hit the same triangle "
+                 "at the same t, bit for bit, in both orders. This is the part of a job frame's "
+                 "extra cost (bench_progressive) that the ray order alone causes, and whether a "
+                 "production tracer pays it too:\n")
+    rows = []
+    for r in res:
+        for t in r["tracers"]:
+            rows.append([r["scene"], t["tracer"],
+                         "%s [%s]" % (fmt(t["dense_ns_min"], 1), fmt(t["dense_ns_median"], 1)),
+                         "%s [%s]" % (fmt(t["level_ns_min"], 1), fmt(t["level_ns_median"], 1)),
+                         fmt(t["level_ns_min"] / t["dense_ns_min"], 3),
+                         "yes" if t["same_hits"] else "**no**"])
+    lines.append(table(["scene", "tracer", "dense ns/ray", "level order ns/ray", "level / dense",
+                        "same hits"], rows) + "\n")
+    lines.append("%s of the %d rays hit (%s); runs: %d after %d warm-up.\n" % (
+        ", ".join("%s %d" % (r["scene"], r["hit_rays"]) for r in res), res[0]["rays"],
+        "the rest leave the object's box or pass beside it", res[0]["reps"], res[0]["warmup"]))
+
+
 def render_sections(docs, lines):
     rd = docs.get("render")
     if not rd:
@@ -428,6 +460,7 @@ def generate(outdir, imgdir, mdpath, notes):
         lines.append("From " + provenance(docs["progressive"]) + "; raw JSON in "
                      "`bench/results/progressive.json`.\n")
         progressive_table(docs["progressive"], lines)
+    levelorder_section(docs, lines)
     lines.append("Charts: " + ", ".join("`%s`" % os.path.relpath(v, os.path.dirname(mdpath))
                                         for v in charts.values() if v) + ".\n")
     lines.append(END)

@@ -17,6 +17,8 @@ Benchmarks (each a separate command whose JSON is kept; see bench/README.md):
   rays       tests/bench/bench_rays --json: batch API, Wald test, shadow rays, leak counts
   load       tests/bench/bench_load: .kdtree load (with verification) against the build
   progressive tests/bench/bench_progressive --json, when that program exists
+  levelorder tests/bench/bench_level_order --json: primary rays densely and in a job frame's
+             level order, libkdrt's tracers and Embree's (what the level order alone costs)
   render     bench/render.py: thread scaling per schedule and of progressive jobs, scene size
   accuracy   bench/accuracy.py: the speed-versus-accuracy measurements (bunny, showcase)
 Whatever is missing (Embree, the job API, a program, a scene, FLIP) is skipped with a note that
@@ -50,6 +52,7 @@ FULL = {
                        "--view", "inside"]),
     "rays": (["bunny", "dragon"], ["--size", "512", "--runs", "5", "--leaks", "30000"]),
     "load": (["bunny", "dragon", "sibenik", "showcase", "dragon-1600k"], ["-r", "10"]),
+    "levelorder": (["bunny", "dragon-1600k"], ["--reps", "21", "--warmup", "2"]),
     "render": ["--threads-scenes", "bunny,showcase,dragon-1600k",
                "--size-scenes", "dragon,dragon-400k,dragon-1600k", "--size", "512",
                "--runs", "9", "--warmup", "1"],   # 9: the two-thread medians are the noisiest figures
@@ -62,6 +65,7 @@ QUICK = {
     "embree_inside": None,
     "rays": (["bunny"], ["--size", "256", "--runs", "3", "--leaks", "5000"]),
     "load": (["bunny"], ["-r", "5"]),
+    "levelorder": (["bunny"], ["--reps", "5", "--warmup", "1"]),
     "render": ["--threads-scenes", "bunny", "--size-scenes", "dragon,dragon-400k",
                "--size", "256", "--runs", "3", "--warmup", "1"],
     "accuracy": [("bunny", ["--size", "128", "--runs", "2", "--quick"])],
@@ -227,7 +231,7 @@ def build():
         print(r.stdout[-3000:], r.stderr[-2000:], file=sys.stderr)
         # Other people's half-written tests must not stop the benchmarks: build what we need.
         targets = ["lib/libkdrt.so", "tests/bench/bench_embree_secondary",
-                   "tests/bench/bench_rays", "tests/bench/bench_load"]
+                   "tests/bench/bench_rays", "tests/bench/bench_load", "tests/bench/bench_level_order"]
         if os.path.exists(os.path.join(ROOT, "tests", "bench", "bench_progressive.c")):
             targets.append("tests/bench/bench_progressive")
         r = subprocess.run(["ninja", "-C", BUILD] + targets, cwd=ROOT)
@@ -252,7 +256,8 @@ def ensure_python_packages():
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", help="comma-separated: embree,rays,load,progressive,render,accuracy")
+    ap.add_argument("--only", help="comma-separated: embree,rays,load,progressive,levelorder,render,"
+                    "accuracy")
     ap.add_argument("--report", action="store_true", help="only redraw charts and BENCHMARKS.md")
     ap.add_argument("--no-build", action="store_true")
     a = ap.parse_args()
@@ -327,6 +332,12 @@ def main():
         else:
             runner.note("tests/bench/bench_progressive is not built yet: its figures are "
                         "missing (bench/render.py still times progressive jobs)")
+    if want("levelorder") and plan.get("levelorder"):
+        scenes, args = plan["levelorder"]
+        paths = scene_args(scenes)
+        if paths:
+            runner.run("levelorder", [os.path.join(BIN, "bench_level_order"), "--json"] + args + paths,
+                       json.loads)
     if want("render") and plan.get("render"):
         runner.run("render", [py, os.path.join(HERE, "render.py")] + plan["render"], json.loads,
                    env)

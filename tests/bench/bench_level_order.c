@@ -86,6 +86,18 @@ static void order_alloc(order *o, const char *name)
     o->ncall = 0;
 }
 
+static void order_free(order *o)
+{
+    free(o->pix);
+    free(o->rays);
+    free(o->org);
+    free(o->dir);
+    free(o->tnear);
+    free(o->tfar);
+    free(o->pk_start);
+    free(o->pk_n);
+}
+
 static void push(order *o, uint32_t x, uint32_t y) { o->pix[o->n++] = y * W + x; }
 
 static void packet_begin(order *o) { o->pk_start[o->npk] = o->n; o->pk_n[o->npk] = 0; }
@@ -178,6 +190,14 @@ static void res_alloc(res *r)
 }
 
 /* The tracers; the Embree ones only when built with it. */
+static void res_free(res *r)
+{
+    free(r->t);
+    free(r->prim);
+    free(r->u);
+    free(r->v);
+}
+
 enum { T_K16, T_K4, T_K1,
 #ifdef KDRT_HAVE_EMBREE
        T_E1, T_E16,
@@ -311,19 +331,18 @@ static int cmpd(const void *a, const void *b)
     return x < y ? -1 : x > y;
 }
 
-int main(int argc, char **argv)
+/* One scene: the text report on txt; with json, its JSON object on stdout (after a comma unless
+ * first). Returns nonzero on failure or when hits differ. */
+static int run_scene(const char *path, int reps, int warm, int json, int first)
 {
-    if (argc < 2) { fprintf(stderr, "usage: bench_level_order SCENE [REPS [WARMUP]]\n"); return 1; }
-    int reps = argc > 2 ? atoi(argv[2]) : 41, warm = argc > 3 ? atoi(argv[3]) : 2;
-    if (reps > 200) reps = 200;
-    if (reps < 1) reps = 1;
-    if (warm < 0) warm = 0;
-    char la[128];
+    FILE *txt = json ? stderr : stdout;
+    char la[128], la0[128];
     loadavg(la, sizeof la);
-    printf("scene %s\nloadavg before: %s\n", argv[1], la);
+    fprintf(txt, "scene %s\nloadavg before: %s\n", path, la);
+    memcpy(la0, la, sizeof la);
 
     kdrt_scene *scene = NULL;
-    if (kdrt_scene_load(argv[1], NULL, &scene) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return 1; }
+    if (kdrt_scene_load(path, NULL, &scene) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return 1; }
     kdrt_build_options bo;
     kdrt_build_options_init(&bo);
     kdrt_tree *tree = NULL;
@@ -332,7 +351,7 @@ int main(int argc, char **argv)
     double tb = now() - t0;
     kdrt_scene_info si;
     kdrt_scene_get_info(scene, &si);
-    printf("triangles %llu, kdrt build %.2f s\n", (unsigned long long)si.triangle_count, tb);
+    fprintf(txt, "triangles %llu, kdrt build %.2f s\n", (unsigned long long)si.triangle_count, tb);
 
     /* camera: bench_progressive.c fit_camera() */
     float c[3], eye[3], up[3] = {0, 1, 0}, d[3] = {0, 0.35f, 1};
@@ -345,7 +364,7 @@ int main(int argc, char **argv)
 #ifdef KDRT_HAVE_EMBREE
     RTCDevice dev = rtcNewDevice("threads=1");
     if (!dev) { fprintf(stderr, "rtcNewDevice failed\n"); return 1; }
-    printf("embree version %ld, native ray16 %ld, ray8 %ld, ray4 %ld, backface culling %ld\n",
+    fprintf(txt, "embree version %ld, native ray16 %ld, ray8 %ld, ray4 %ld, backface culling %ld\n",
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_VERSION),
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED),
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY8_SUPPORTED),
@@ -370,10 +389,10 @@ int main(int argc, char **argv)
     rtcAttachGeometry(es, g);
     rtcReleaseGeometry(g);
     rtcCommitScene(es);
-    printf("embree build %.2f s\n", now() - t0);
+    fprintf(txt, "embree build %.2f s\n", now() - t0);
 #else
     embree_scene es = NULL;
-    printf("built without Embree: libkdrt tracers only\n");
+    fprintf(txt, "built without Embree: libkdrt tracers only\n");
 #endif
 
     order ord[2];
@@ -392,11 +411,11 @@ int main(int argc, char **argv)
         free(seen);
         uint32_t hist[17] = {0};
         for (uint32_t p = 0; p < ord[1].npk; p++) hist[ord[1].pk_n[p]]++;
-        printf("packets D %u (all 16), L %u:", ord[0].npk, ord[1].npk);
-        for (int k = 0; k <= 16; k++) if (hist[k]) printf(" %u x %d", hist[k], k);
-        printf("\nL levels:");
-        for (uint32_t c2 = 0; c2 < ord[1].ncall; c2++) printf(" %u", ord[1].call_n[c2]);
-        printf("\n");
+        fprintf(txt, "packets D %u (all 16), L %u:", ord[0].npk, ord[1].npk);
+        for (int k = 0; k <= 16; k++) if (hist[k]) fprintf(txt, " %u x %d", hist[k], k);
+        fprintf(txt, "\nL levels:");
+        for (uint32_t c2 = 0; c2 < ord[1].ncall; c2++) fprintf(txt, " %u", ord[1].call_n[c2]);
+        fprintf(txt, "\n");
     }
 
     res r[T_COUNT][2];
@@ -418,7 +437,8 @@ int main(int argc, char **argv)
     static uint32_t prim_px[T_COUNT][2][N];
     static float t_px[T_COUNT][2][N];
     uint32_t miss[T_COUNT] = {0};
-    int bad = 0;
+    int bad = 0, same[T_COUNT];
+    double stat[T_COUNT][2][2];   /* [tracer][D, L][min, median] ns per ray */
     for (int t = 0; t < T_COUNT; t++)
         for (int k = 0; k < 2; k++)
             for (uint32_t i = 0; i < N; i++) {
@@ -427,7 +447,7 @@ int main(int argc, char **argv)
                 if (k == 0 && r[t][k].prim[i] == KDRT_INVALID_ID) miss[t]++;
             }
 
-    printf("\n%-24s %9s %9s %7s | %9s %9s %7s | %s\n", "tracer", "D min", "L min", "L/D", "D med",
+    fprintf(txt, "\n%-24s %9s %9s %7s | %9s %9s %7s | %s\n", "tracer", "D min", "L min", "L/D", "D med",
            "L med", "L/D", "D-vs-L agreement (prim, t bitwise); misses");
     for (int t = 0; t < T_COUNT; t++) {
         double mn[2], md[2];
@@ -443,21 +463,44 @@ int main(int argc, char **argv)
             ap += prim_px[t][0][i] == prim_px[t][1][i];
             at += memcmp(&t_px[t][0][i], &t_px[t][1][i], sizeof(float)) == 0;
         }
-        if (ap != N || at != N) bad = 1;
-        printf("%-24s %9.1f %9.1f %7.3f | %9.1f %9.1f %7.3f | prim %.4f%% t %.4f%%; misses %u\n", tname[t], mn[0],
+        same[t] = ap == N && at == N;
+        if (!same[t]) bad = 1;
+        for (int k = 0; k < 2; k++) {
+            stat[t][k][0] = mn[k];
+            stat[t][k][1] = md[k];
+        }
+        fprintf(txt, "%-24s %9.1f %9.1f %7.3f | %9.1f %9.1f %7.3f | prim %.4f%% t %.4f%%; misses %u\n", tname[t], mn[0],
                mn[1], mn[1] / mn[0], md[0], md[1], md[1] / md[0], 100.0 * ap / N, 100.0 * at / N, miss[t]);
     }
     /* cross-tracer (D order): libkdrt's three must agree exactly; Embree's hits are its own */
-    printf("\nsame triangle as K1 (D order):");
+    fprintf(txt, "\nsame triangle as K1 (D order):");
     for (int t = 0; t < T_COUNT; t++) {
         if (t == T_K1) continue;
         uint32_t a = 0;
         for (uint32_t i = 0; i < N; i++) a += prim_px[t][0][i] == prim_px[T_K1][0][i];
-        printf(" %s %.4f%%", tname[t], 100.0 * a / N);
+        fprintf(txt, " %s %.4f%%", tname[t], 100.0 * a / N);
         if (t < T_K1 && a != N) bad = 1;
     }
-    printf("\nreps %d (min over them), warm-up %d\nloadavg after: %s\n", reps, warm, la);
+    fprintf(txt, "\nreps %d (min over them), warm-up %d\nloadavg after: %s\n", reps, warm, la);
 
+    if (json) {
+        const char *base = strrchr(path, '/');
+        printf("%s{\"scene\": \"%s\", \"triangles\": %llu, \"width\": %d, \"height\": %d, \"rays\": %d, "
+               "\"hit_rays\": %u, \"reps\": %d, \"warmup\": %d, \"levels\": [", first ? "" : ",\n",
+               base ? base + 1 : path, (unsigned long long)si.triangle_count, W, H, N, N - miss[T_K1], reps, warm);
+        for (uint32_t c2 = 0; c2 < ord[1].ncall; c2++) printf("%s%u", c2 ? ", " : "", ord[1].call_n[c2]);
+        printf("], \"loadavg_before\": \"%s\", \"loadavg_after\": \"%s\", \"tracers\": [", la0, la);
+        for (int t = 0; t < T_COUNT; t++)
+            printf("%s{\"tracer\": \"%s\", \"dense_ns_min\": %.2f, \"level_ns_min\": %.2f, "
+                   "\"dense_ns_median\": %.2f, \"level_ns_median\": %.2f, \"same_hits\": %s}",
+                   t ? ", " : "", tname[t], stat[t][0][0], stat[t][1][0], stat[t][0][1], stat[t][1][1],
+                   same[t] ? "true" : "false");
+        printf("]}");
+        fflush(stdout);
+    }
+    for (int k = 0; k < 2; k++) order_free(&ord[k]);
+    for (int t = 0; t < T_COUNT; t++)
+        for (int k = 0; k < 2; k++) res_free(&r[t][k]);
 #ifdef KDRT_HAVE_EMBREE
     rtcReleaseScene(es);
     rtcReleaseDevice(dev);
@@ -466,5 +509,39 @@ int main(int argc, char **argv)
     kdrt_tree_release(tree);
     kdrt_scene_release(scene);
     if (bad) fprintf(stderr, "bench_level_order: the hits differ between orders or libkdrt tracers\n");
+    return bad;
+}
+
+int main(int argc, char **argv)
+{
+    int reps = 41, warm = 2, json = 0, n = 0, bad = 0;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--json")) json = 1;
+        else if (!strcmp(argv[i], "--reps") && i + 1 < argc) reps = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--warmup") && i + 1 < argc) warm = atoi(argv[++i]);
+        else if (argv[i][0] == '-') {
+            fprintf(stderr, "usage: bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...\n");
+            return 2;
+        } else n++;
+    }
+    if (n == 0) {
+        fprintf(stderr, "usage: bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...\n");
+        return 2;
+    }
+    if (reps > 200) reps = 200;
+    if (reps < 1) reps = 1;
+    if (warm < 0) warm = 0;
+    if (json) printf("[");
+    int first = 1;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--reps") || !strcmp(argv[i], "--warmup")) {
+            i++;
+            continue;
+        }
+        if (argv[i][0] == '-') continue;
+        bad |= run_scene(argv[i], reps, warm, json, first);
+        first = 0;
+    }
+    if (json) printf("]\n");
     return bad;
 }
