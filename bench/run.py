@@ -327,7 +327,9 @@ def main():
     if want("progressive"):
         prog = os.path.join(BIN, "bench_progressive")
         if os.path.exists(prog):
-            args = ["--json"] + (["--quick"] if a.quick else [])
+            # 9 runs: the best of 3 swung by 0.3 either way on this shared host (make bench at
+            # 8b81e32: bunny 2 threads 1.795, showcase 1 thread 0.717)
+            args = ["--json"] + (["--quick"] if a.quick else ["--runs", "9"])
             runner.run("progressive", [prog] + args, json.loads)
         else:
             runner.note("tests/bench/bench_progressive is not built yet: its figures are "
