@@ -231,13 +231,15 @@ def levelorder_section(docs, lines):
     lines.append("### bench_level_order\n")
     lines.append("From " + provenance(doc) + "; raw JSON in `bench/results/levelorder.json`.\n")
     lines.append("Primary rays only (closest hit, no shading) of bench_progressive's view, one "
-                 "thread: the same 262144 rays traced densely (`kdrt_render()`'s 4 x 4 packets) and "
+                 "thread: the same %d rays traced densely (`kdrt_render()`'s 4 x 4 packets) and "
                  "in a job frame's level order (levels 32 ... 1, the job's packets of 16). "
                  "Nanoseconds per ray, minimum of the runs with the median in brackets; level / "
                  "dense is the ratio of the minima. \"Same hits\": every ray hit the same triangle "
                  "at the same t, bit for bit, in both orders. This is the part of a job frame's "
                  "extra cost (bench_progressive) that the ray order alone causes, and whether a "
-                 "production tracer pays it too:\n")
+                 "production tracer pays it too. \"Same triangles as K1\": libkdrt's packets "
+                 "and batch found the triangles its single rays found (Embree's are its own):\n"
+                 % res[0]["rays"])
     rows = []
     for r in res:
         for t in r["tracers"]:
@@ -245,12 +247,13 @@ def levelorder_section(docs, lines):
                          "%s [%s]" % (fmt(t["dense_ns_min"], 1), fmt(t["dense_ns_median"], 1)),
                          "%s [%s]" % (fmt(t["level_ns_min"], 1), fmt(t["level_ns_median"], 1)),
                          fmt(t["level_ns_min"] / t["dense_ns_min"], 3),
-                         "yes" if t["same_hits"] else "**no**"])
+                         "yes" if t["same_hits"] else "**no**",
+                         {True: "yes", False: "**no**"}.get(t.get("same_triangles_as_k1"), "–")])
     lines.append(table(["scene", "tracer", "dense ns/ray", "level order ns/ray", "level / dense",
-                        "same hits"], rows) + "\n")
-    lines.append("%s of the %d rays hit (%s); runs: %d after %d warm-up.\n" % (
-        ", ".join("%s %d" % (r["scene"], r["hit_rays"]) for r in res), res[0]["rays"],
-        "the rest leave the object's box or pass beside it", res[0]["reps"], res[0]["warmup"]))
+                        "same hits", "same triangles as K1"], rows) + "\n")
+    lines.append("Rays that hit the mesh, of the %d: %s (the others miss it); runs: %d after %d "
+                 "warm-up.\n" % (res[0]["rays"], ", ".join("%s %d" % (r["scene"], r["hit_rays"])
+                                                         for r in res), res[0]["reps"], res[0]["warmup"]))
 
 
 def render_sections(docs, lines):

@@ -231,7 +231,7 @@ def build():
         print(r.stdout[-3000:], r.stderr[-2000:], file=sys.stderr)
         # Other people's half-written tests must not stop the benchmarks: build what we need.
         targets = ["lib/libkdrt.so", "tests/bench/bench_embree_secondary",
-                   "tests/bench/bench_rays", "tests/bench/bench_load", "tests/bench/bench_level_order"]
+                   "tests/bench/bench_rays", "tests/bench/bench_load"]
         if os.path.exists(os.path.join(ROOT, "tests", "bench", "bench_progressive.c")):
             targets.append("tests/bench/bench_progressive")
         r = subprocess.run(["ninja", "-C", BUILD] + targets, cwd=ROOT)
@@ -336,10 +336,12 @@ def main():
                         "missing (bench/render.py still times progressive jobs)")
     if want("levelorder") and plan.get("levelorder"):
         scenes, args = plan["levelorder"]
+        prog = os.path.join(BIN, "bench_level_order")
         paths = scene_args(scenes)
-        if paths:
-            runner.run("levelorder", [os.path.join(BIN, "bench_level_order"), "--json"] + args + paths,
-                       json.loads)
+        if not os.path.exists(prog):
+            runner.note("tests/bench/bench_level_order did not build: its figures are missing")
+        elif paths:
+            runner.run("levelorder", [prog, "--json"] + args + paths, json.loads)
     if want("render") and plan.get("render"):
         runner.run("render", [py, os.path.join(HERE, "render.py")] + plan["render"], json.loads,
                    env)

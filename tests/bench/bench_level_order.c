@@ -1,25 +1,30 @@
 /* bench_level_order.c - what the progressive job's level order costs a ray tracer by itself.
  *
- *     bench_level_order SCENE.obj[.gz] [REPS [WARMUP]]     (defaults 41 and 2)
+ *     bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...   (N: 41 and 2)
  *
  * Primary rays only (closest hit, no shading), the 512 x 512 pixel centres of bench_progressive's
  * view, one thread, traced in two orders that hold the same 262144 rays:
- *   D  dense: 4 x 4 pixel blocks row-major, in a block its 2 x 2 quads row-major (lanes TL TR BL
- *      BR), as kdrt_render() packs them;
- *   L  level order, as a kdrt_job frame traces them (lib/render/progressive.c): levels 32, 16, 8,
- *      4, 2, 1 one after the other, level s being the points of the s-grid off the 2s-grid; in a
- *      level, items of 4 grid rows x 16 grid columns in tiles of 16 x 16 grid points, in an item
- *      its new points quad column by quad column, cut into runs of 16 (one packet each). The
- *      grid here is the multiples of s only (the job adds the last row and column, 511).
- * Tracers: K16 kdrt__intersect16, the renderer's 16-ray packets (a short run masked); K4 the
- * public kdrt_tree_intersect_batch (threads 1; consecutive rays four at a time), one call per
- * level in L, one for all in D; K1 kdrt_tree_intersect, one ray at a time; and with Embree 3
- * (built with -DKDRT_HAVE_EMBREE, as meson does when it finds libembree3): E1 rtcIntersect1 and
- * E16 rtcIntersect16 on the same packets, device "threads=1", RTC_BUILD_QUALITY_HIGH.
+ *   D  dense, kdrt_render()'s order at its default tile size: 16 x 16 pixel tiles row-major, in
+ *      a tile its 4 x 4 blocks (one packet each) row-major, in a block its 2 x 2 quads row-major
+ *      (lanes TL TR BL BR);
+ *   L  level order, as a kdrt_job frame traces them (lib/render/progressive.c: kdrt__prog_plan,
+ *      item_pixels): levels 32, 16, 8, 4, 2, 1 one after the other, the grid of level s being the
+ *      multiples of s and the last row and column (511), level s its points off the 2s-grid; in
+ *      a level, items of 4 grid rows x 16 grid columns in tiles of 16 x 16 grid points, in an item
+ *      its new points quad column by quad column, cut into runs of 16 (one packet each; an item's
+ *      last run may be shorter, its other lanes masked off).
+ * Tracers: K16 kdrt__intersect16, the renderer's 16-ray packets; K4 the public
+ * kdrt_tree_intersect_batch (threads 1; consecutive rays four at a time), one call per level in
+ * L, one for all in D; K1 kdrt_tree_intersect, one ray at a time; and with Embree 3 (built with
+ * -DKDRT_HAVE_EMBREE, as meson does when it finds libembree3): E1 rtcIntersect1 and E16
+ * rtcIntersect16 on the same packets, device "threads=1", RTC_BUILD_QUALITY_HIGH.
  * Timed: each whole pass (rays precomputed, results stored in sequence order), REPS times after
  * WARMUP untimed ones, D and L alternating which goes first; the minimum and the median per ray
- * are printed with L / D. Every tracer must give every ray the same hit in both orders (checked
- * bit for bit; a difference is reported and fails the run), and every pixel must be in L once.
+ * are printed with L / D. Checked: every pixel is in L once; every tracer gives every ray the same
+ * hit in both orders (triangle and t, bit for bit: "same_hits" in the JSON); K16 and K4 give the
+ * same triangles as K1 ("same_triangles_as_k1"; Embree's are its own). A failed check makes the
+ * exit status 1 in text mode; with --json it is in the output (BENCHMARKS.md shows it) and the
+ * status is 0 unless a scene could not be run.
  *
  * Why: bench_progressive shows a job frame costing 1.2 - 1.3 x the one-shot render on bunny and
  * dragon-1600k. This separates the share that the ray order itself costs, and shows whether a
@@ -107,49 +112,67 @@ static void packet_end(order *o)
     if (o->pk_n[o->npk]) o->npk++;
 }
 
+/* D: kdrt_render()'s order with its default tile size: 16 x 16 pixel tiles row-major, in a tile
+ * its 4 x 4 blocks row-major, in a block its 2 x 2 quads row-major (lanes TL TR BL BR). */
 static void make_dense(order *o)
 {
     order_alloc(o, "D");
     o->call_start[0] = 0;
-    for (uint32_t by = 0; by < H; by += 4)
-        for (uint32_t bx = 0; bx < W; bx += 4) {
-            packet_begin(o);
-            for (uint32_t qy = 0; qy < 4; qy += 2)
-                for (uint32_t qx = 0; qx < 4; qx += 2) {
-                    push(o, bx + qx, by + qy);
-                    push(o, bx + qx + 1, by + qy);
-                    push(o, bx + qx, by + qy + 1);
-                    push(o, bx + qx + 1, by + qy + 1);
+    for (uint32_t ty = 0; ty < H; ty += 16)
+        for (uint32_t tx = 0; tx < W; tx += 16)
+            for (uint32_t by = ty; by < ty + 16; by += 4)
+                for (uint32_t bx = tx; bx < tx + 16; bx += 4) {
+                    packet_begin(o);
+                    for (uint32_t qy = 0; qy < 4; qy += 2)
+                        for (uint32_t qx = 0; qx < 4; qx += 2) {
+                            push(o, bx + qx, by + qy);
+                            push(o, bx + qx + 1, by + qy);
+                            push(o, bx + qx, by + qy + 1);
+                            push(o, bx + qx + 1, by + qy + 1);
+                        }
+                    packet_end(o);
                 }
-            packet_end(o);
-        }
     o->call_n[0] = o->n;
     o->ncall = 1;
 }
 
+/* The job's grid along an axis of n pixels at spacing s: the multiples of s and n - 1. */
+static uint32_t grid_list(uint32_t n, uint32_t s, uint32_t *out)
+{
+    uint32_t k = 0;
+    for (uint32_t v = 0; v < n; v += s) out[k++] = v;
+    if ((n - 1) % s != 0) out[k++] = n - 1;
+    return k;
+}
+
+static int on_grid(uint32_t v, uint32_t n, uint32_t s) { return v % s == 0 || v == n - 1; }
+
+/* L: a job frame's order (lib/render/progressive.c: kdrt__prog_plan, item_pixels). */
 static void make_levels(order *o)
 {
     order_alloc(o, "L");
+    uint32_t gx[W + 1], gy[H + 1];
     for (uint32_t s = 32; s >= 1; s /= 2) {
         const int first = s == 32;
-        const uint32_t gw = W / s, gh = H / s; /* grid columns / rows (ignoring the 511 edge) */
+        const uint32_t gw = grid_list(W, s, gx), gh = grid_list(H, s, gy);
         o->call_start[o->ncall] = o->n;
         for (uint32_t band = 0; band < gh; band += 16)
             for (uint32_t ca = 0; ca < gw; ca += 16)
                 for (uint32_t r0 = band; r0 < gh && r0 < band + 16; r0 += 4) {
-                    /* one item: grid rows r0..r0+3, grid columns ca..ca+15 */
+                    /* one item: grid rows r0 .. r0 + 3, grid columns ca .. ca + 15 (those that
+                     * exist); its new points quad column by quad column, in each the quad of
+                     * rows 0-1 then of rows 2-3, lanes TL TR BL BR; runs of 16 are packets */
+                    const uint32_t cb = gw - ca < 16 ? gw : ca + 16;
                     uint32_t seq[64], g = 0;
-                    for (uint32_t qc = ca; qc < ca + 16; qc += 2)
-                        for (uint32_t qr = r0; qr < r0 + 4; qr += 2) {
-                            const uint32_t pc[4] = {qc, qc + 1, qc, qc + 1};
-                            const uint32_t pr[4] = {qr, qr, qr + 1, qr + 1};
-                            for (int k = 0; k < 4; k++) {
-                                if (pc[k] >= gw || pr[k] >= gh) continue;
-                                /* traced at a coarser level: both pixel coordinates on the 2s grid */
-                                if (!first && pc[k] % 2 == 0 && pr[k] % 2 == 0) continue;
-                                seq[g++] = (pr[k] * s) * W + pc[k] * s;
+                    for (uint32_t qc = ca; qc < cb; qc += 2)
+                        for (uint32_t dj = 0; dj < 4; dj++)
+                            for (uint32_t c = 0; c < 2; c++) {
+                                if (r0 + dj >= gh || qc + c >= cb) continue;
+                                const uint32_t x = gx[qc + c], y = gy[r0 + dj];
+                                /* traced at a coarser level: both coordinates on the 2s grid */
+                                if (!first && on_grid(x, W, 2 * s) && on_grid(y, H, 2 * s)) continue;
+                                seq[g++] = y * W + x;
                             }
-                        }
                     for (uint32_t i = 0; i < g; i += 16) {
                         packet_begin(o);
                         for (uint32_t k = i; k < g && k < i + 16; k++) o->pix[o->n++] = seq[k];
@@ -276,8 +299,8 @@ static void trace(int t, const order *o, embree_scene es, const kdrt_tree *tree,
             int found = rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
             r->t[i] = found ? rh.ray.tfar : INFINITY;
             r->prim[i] = found ? rh.hit.primID : KDRT_INVALID_ID;
-            r->u[i] = rh.hit.u;
-            r->v[i] = rh.hit.v;
+            r->u[i] = found ? rh.hit.u : 0.0f;
+            r->v[i] = found ? rh.hit.v : 0.0f;
         }
         break;
     }
@@ -303,8 +326,8 @@ static void trace(int t, const order *o, embree_scene es, const kdrt_tree *tree,
                 int found = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
                 r->t[s0 + k] = found ? rh.ray.tfar[k] : INFINITY;
                 r->prim[s0 + k] = found ? rh.hit.primID[k] : KDRT_INVALID_ID;
-                r->u[s0 + k] = rh.hit.u[k];
-                r->v[s0 + k] = rh.hit.v[k];
+                r->u[s0 + k] = found ? rh.hit.u[k] : 0.0f;
+                r->v[s0 + k] = found ? rh.hit.v[k] : 0.0f;
             }
         }
         break;
@@ -333,6 +356,21 @@ static int cmpd(const void *a, const void *b)
 
 /* One scene: the text report on txt; with json, its JSON object on stdout (after a comma unless
  * first). Returns nonzero on failure or when hits differ. */
+/* A JSON string: quotes, backslashes and control characters escaped. */
+static void json_string(const char *v)
+{
+    putchar('"');
+    for (const unsigned char *c = (const unsigned char *)v; *c; c++) {
+        if (*c == '"' || *c == '\\') printf("\\%c", *c);
+        else if (*c < 0x20) printf("\\u%04x", *c);
+        else putchar(*c);
+    }
+    putchar('"');
+}
+
+/* One scene: the text report on txt; with json, its JSON object on stdout (after a comma unless
+ * first). Returns -1 when the scene could not be run (nothing printed on stdout), else 1 when a
+ * check failed and 0 when all passed. */
 static int run_scene(const char *path, int reps, int warm, int json, int first)
 {
     FILE *txt = json ? stderr : stdout;
@@ -342,12 +380,12 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
     memcpy(la0, la, sizeof la);
 
     kdrt_scene *scene = NULL;
-    if (kdrt_scene_load(path, NULL, &scene) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return 1; }
+    if (kdrt_scene_load(path, NULL, &scene) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return -1; }
     kdrt_build_options bo;
     kdrt_build_options_init(&bo);
     kdrt_tree *tree = NULL;
     double t0 = now();
-    if (kdrt_tree_build(scene, &bo, &tree) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return 1; }
+    if (kdrt_tree_build(scene, &bo, &tree) != KDRT_OK) { fprintf(stderr, "%s\n", kdrt_last_error()); return -1; }
     double tb = now() - t0;
     kdrt_scene_info si;
     kdrt_scene_get_info(scene, &si);
@@ -358,12 +396,12 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
     for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
     for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
     kdrt_camera *cam = NULL;
-    if (kdrt_camera_create(eye, c, up, 45.0f, W, H, &cam) != KDRT_OK) return 1;
+    if (kdrt_camera_create(eye, c, up, 45.0f, W, H, &cam) != KDRT_OK) return -1;
     kdrt_camera_fit_scene(cam, kdrt_tree_scene(tree));
 
 #ifdef KDRT_HAVE_EMBREE
     RTCDevice dev = rtcNewDevice("threads=1");
-    if (!dev) { fprintf(stderr, "rtcNewDevice failed\n"); return 1; }
+    if (!dev) { fprintf(stderr, "rtcNewDevice failed\n"); return -1; }
     fprintf(txt, "embree version %ld, native ray16 %ld, ray8 %ld, ray4 %ld, backface culling %ld\n",
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_VERSION),
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED),
@@ -399,15 +437,16 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
     make_dense(&ord[0]);
     make_levels(&ord[1]);
     for (int k = 0; k < 2; k++) {
-        if (ord[k].n != N) { fprintf(stderr, "order %s has %u rays\n", ord[k].name, ord[k].n); return 1; }
+        if (ord[k].n != N) { fprintf(stderr, "order %s has %u rays\n", ord[k].name, ord[k].n); return -1; }
         fill_rays(&ord[k], cam);
     }
     /* each pixel exactly once in L */
     {
-        uint8_t *seen = calloc(N, 1);
+        uint8_t *seen = xmalloc(N);
+        memset(seen, 0, N);
         for (uint32_t i = 0; i < N; i++) seen[ord[1].pix[i]]++;
         for (uint32_t i = 0; i < N; i++)
-            if (seen[i] != 1) { fprintf(stderr, "pixel %u seen %u times\n", i, seen[i]); return 1; }
+            if (seen[i] != 1) { fprintf(stderr, "pixel %u seen %u times\n", i, seen[i]); return -1; }
         free(seen);
         uint32_t hist[17] = {0};
         for (uint32_t p = 0; p < ord[1].npk; p++) hist[ord[1].pk_n[p]]++;
@@ -447,7 +486,7 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
                 if (k == 0 && r[t][k].prim[i] == KDRT_INVALID_ID) miss[t]++;
             }
 
-    fprintf(txt, "\n%-24s %9s %9s %7s | %9s %9s %7s | %s\n", "tracer", "D min", "L min", "L/D", "D med",
+    fprintf(txt, "\n%-28s %9s %9s %7s | %9s %9s %7s | %s\n", "tracer", "D min", "L min", "L/D", "D med",
            "L med", "L/D", "D-vs-L agreement (prim, t bitwise); misses");
     for (int t = 0; t < T_COUNT; t++) {
         double mn[2], md[2];
@@ -469,15 +508,17 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
             stat[t][k][0] = mn[k];
             stat[t][k][1] = md[k];
         }
-        fprintf(txt, "%-24s %9.1f %9.1f %7.3f | %9.1f %9.1f %7.3f | prim %.4f%% t %.4f%%; misses %u\n", tname[t], mn[0],
+        fprintf(txt, "%-28s %9.1f %9.1f %7.3f | %9.1f %9.1f %7.3f | prim %.4f%% t %.4f%%; misses %u\n", tname[t], mn[0],
                mn[1], mn[1] / mn[0], md[0], md[1], md[1] / md[0], 100.0 * ap / N, 100.0 * at / N, miss[t]);
     }
     /* cross-tracer (D order): libkdrt's three must agree exactly; Embree's hits are its own */
     fprintf(txt, "\nsame triangle as K1 (D order):");
+    int same_k1[T_COUNT];
     for (int t = 0; t < T_COUNT; t++) {
-        if (t == T_K1) continue;
         uint32_t a = 0;
         for (uint32_t i = 0; i < N; i++) a += prim_px[t][0][i] == prim_px[T_K1][0][i];
+        same_k1[t] = a == N;
+        if (t == T_K1) continue;
         fprintf(txt, " %s %.4f%%", tname[t], 100.0 * a / N);
         if (t < T_K1 && a != N) bad = 1;
     }
@@ -485,16 +526,19 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
 
     if (json) {
         const char *base = strrchr(path, '/');
-        printf("%s{\"scene\": \"%s\", \"triangles\": %llu, \"width\": %d, \"height\": %d, \"rays\": %d, "
-               "\"hit_rays\": %u, \"reps\": %d, \"warmup\": %d, \"levels\": [", first ? "" : ",\n",
-               base ? base + 1 : path, (unsigned long long)si.triangle_count, W, H, N, N - miss[T_K1], reps, warm);
+        printf("%s{\"scene\": ", first ? "" : ",\n");
+        json_string(base ? base + 1 : path);
+        printf(", \"triangles\": %llu, \"width\": %d, \"height\": %d, \"rays\": %d, "
+               "\"hit_rays\": %u, \"reps\": %d, \"warmup\": %d, \"levels\": [",
+               (unsigned long long)si.triangle_count, W, H, N, N - miss[T_K1], reps, warm);
         for (uint32_t c2 = 0; c2 < ord[1].ncall; c2++) printf("%s%u", c2 ? ", " : "", ord[1].call_n[c2]);
         printf("], \"loadavg_before\": \"%s\", \"loadavg_after\": \"%s\", \"tracers\": [", la0, la);
         for (int t = 0; t < T_COUNT; t++)
             printf("%s{\"tracer\": \"%s\", \"dense_ns_min\": %.2f, \"level_ns_min\": %.2f, "
-                   "\"dense_ns_median\": %.2f, \"level_ns_median\": %.2f, \"same_hits\": %s}",
+                   "\"dense_ns_median\": %.2f, \"level_ns_median\": %.2f, \"same_hits\": %s, "
+                   "\"same_triangles_as_k1\": %s}",
                    t ? ", " : "", tname[t], stat[t][0][0], stat[t][1][0], stat[t][0][1], stat[t][1][1],
-                   same[t] ? "true" : "false");
+                   same[t] ? "true" : "false", t <= T_K1 ? (same_k1[t] ? "true" : "false") : "null");
         printf("]}");
         fflush(stdout);
     }
@@ -528,9 +572,10 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...\n");
         return 2;
     }
-    if (reps > 200) reps = 200;
-    if (reps < 1) reps = 1;
-    if (warm < 0) warm = 0;
+    if (reps > 200 || reps < 1 || warm < 0) {
+        fprintf(stderr, "bench_level_order: --reps must be 1 .. 200 and --warmup at least 0\n");
+        return 2;
+    }
     if (json) printf("[");
     int first = 1;
     for (int i = 1; i < argc; i++) {
@@ -539,8 +584,13 @@ int main(int argc, char **argv)
             continue;
         }
         if (argv[i][0] == '-') continue;
-        bad |= run_scene(argv[i], reps, warm, json, first);
+        const int rc = run_scene(argv[i], reps, warm, json, first);
+        if (rc < 0) {
+            bad = 1;
+            continue;
+        }
         first = 0;
+        if (rc > 0 && !json) bad = 1;
     }
     if (json) printf("]\n");
     return bad;

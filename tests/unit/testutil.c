@@ -4,6 +4,7 @@
 #include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -43,12 +44,12 @@ static int remove_entry(const char *path, const struct stat *st, int flag, struc
     return 0;
 }
 
-/* At exit: the directory and everything the tests left in it, unless KDRT_TEST_KEEP is set (then
- * its path is printed, for a look at what a failing test wrote). */
+/* At exit: the directory and everything the tests left in it, unless KDRT_TEST_KEEP is set to
+ * something other than 0 (then its path is printed, for a look at what a failing test wrote). */
 static void remove_tmpdir(void)
 {
     const char *keep = getenv("KDRT_TEST_KEEP");
-    if (keep && *keep) {
+    if (keep && *keep && strcmp(keep, "0") != 0) {
         fprintf(stderr, "KDRT_TEST_KEEP: test files kept in %s\n", tmp_dir);
         return;
     }

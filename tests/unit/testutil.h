@@ -13,7 +13,7 @@ const char *kdrt_test_scene_path(const char *name, char *buf, size_t size);
 const char *kdrt_test_source_path(const char *name, char *buf, size_t size);
 
 /* A fresh temporary directory for this test process ($TMPDIR or /tmp), removed with its contents
- * when the process exits normally; set KDRT_TEST_KEEP=1 to keep it. */
+ * when the process exits normally; set KDRT_TEST_KEEP=1 to keep it (printed at exit). */
 const char *kdrt_test_tmpdir(void);
 
 #endif
