@@ -184,14 +184,14 @@ typedef struct surface {
 /* The media a path is inside, innermost first: each refraction into a front face pushes the
  * material, each refraction out of a back face pops it, so a ray leaving water into the glass
  * around it bends by n_water / n_glass, not n_water / 1. Entries live in the frames of the
- * secondary4 calls down the path; NULL is the outside (index 1). */
+ * secondary4 and secondary16 calls down the path; NULL is the outside (index 1). */
 typedef struct medium {
     const kdrt_material *m;
     float ior;
     const struct medium *outer;
 } medium;
 
-#define MEDIA_COPIES 4   /* media above one that a ray leaves out of order, copied (secondary4) */
+#define MEDIA_COPIES 4   /* media above one that a ray leaves out of order, copied (secondary_lanes) */
 
 static void surface_at(const kdrt__render_ctx *ctx, const float d[3], const kdrt_hit *hit, surface *sf)
 {
@@ -491,14 +491,14 @@ void kdrt__trace_camera(const kdrt__render_ctx *ctx, float x, float y, float rgb
     trace(ctx, &ray, 0, 1.0f, &rng, NULL, rgb, counters);
 }
 
+/* trace_lanes for four and for sixteen lanes (below). */
 static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
                    const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
                    kdrt__counters *counters);
+static void trace16(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
+                    const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                    kdrt__counters *counters);
 
-/* After the direct light: the refracted and the reflected rays of the shaded lanes of a packet
- * (sh, weight, rng and rgb indexed by lane; only the lanes of `shaded` are read). Refraction
- * first, then reflection, each kind traced as one packet by trace4, and each lane's colour
- * updated in that order: a lane gets what it gets alone (trace() calls this for its one lane). */
 /* The medium a ray refracted at a surface of m travels in, from the current one cur, and eta =
  * n1 / n2 there: entering m goes from cur into m (pushed as *inner); leaving m goes into the
  * medium around it when m is the innermost, into cur when the path never entered m (a camera
@@ -537,18 +537,52 @@ static const medium *refracted_medium(const medium *cur, const kdrt_material *m,
     return &popped[0];
 }
 
-static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
-                       const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
-                       kdrt__counters *counters)
+/* The rays of the lanes of `go` (n = 4 or 16 lanes) traced by trace_lanes: as a packet of four
+ * when they all lie in one group of four lanes, else of n. */
+static inline __attribute__((always_inline)) void trace_go(const kdrt__render_ctx *ctx, const int n,
+                                                           const kdrt_ray *r, int go, uint32_t depth,
+                                                           const float *w, kdrt__rng *const *rng,
+                                                           const medium *const *med, float *rgb,
+                                                           kdrt__counters *counters)
 {
-    if (!shaded || depth >= ctx->opt.max_depth) return;
-    kdrt_ray r[4];
-    float w[4], tmp[12], tir_weight[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    medium inner[4];          /* the media entered by this bounce's refracted rays */
-    medium popped[4][MEDIA_COPIES];   /* stacks with a medium taken from under others */
-    const medium *rmed[4];    /* the medium each traced ray travels in */
+    for (int g = 0; g < n; g += 4)
+        if (!(go & ~(15 << g))) {
+            trace4(ctx, r + g, go >> g, depth, w + g, rng + g, med + g, rgb + 3 * g, counters);
+            return;
+        }
+    trace16(ctx, r, go, depth, w, rng, med, rgb, counters);
+}
+
+/* After the direct light: the refracted and the reflected rays of the shaded lanes of a packet
+ * of n = 4 or 16 (sh, weight, rng and rgb indexed by lane; only the lanes of `shaded` are read).
+ * Refraction first, then reflection, each kind traced as one packet (trace_go: of four when the
+ * rays lie in one group of four lanes, else of sixteen), and each lane's colour updated in that
+ * order: a lane gets what it gets alone (trace() calls secondary4 for its one lane). Packets of
+ * sixteen for a sixteen-ray packet's secondary rays, instead of four packets of four: callgrind,
+ * bench_render bunny (mirror floor), kdrt_render(): 1.2 % fewer instructions and 10.5 % fewer
+ * mispredicted branches; the same colours (test_render's packets_match_single).
+ *
+ * Per lane of secondary_lanes (declared by its callers, n lanes each, tir_weight zeroed): the
+ * rays and their weights, their colours (tmp, 3 per lane), the share of total internal
+ * reflection, the reflected rays' colour mix, the media entered by this bounce's refracted rays
+ * (inner), stacks with a medium taken from under others (popped), and the medium each traced ray
+ * travels in (rmed). */
+#define SECONDARY_SCRATCH(N)                                                                      \
+    kdrt_ray r[N];                                                                                \
+    float w[N], tmp[3 * (N)], tir_weight[N] = {0.0f}, mix[N][3];                                  \
+    medium inner[N];                                                                              \
+    medium popped[N][MEDIA_COPIES];                                                               \
+    const medium *rmed[N]
+#define SECONDARY_SCRATCH_ARGS r, w, tmp, tir_weight, mix, inner, popped, rmed
+
+static inline __attribute__((always_inline)) void secondary_lanes(
+    const kdrt__render_ctx *ctx, const int n, const shading *sh, int shaded, uint32_t depth,
+    const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+    kdrt__counters *counters, kdrt_ray *r, float *w, float *tmp, float *tir_weight, float (*mix)[3],
+    medium *inner, medium (*popped)[MEDIA_COPIES], const medium **rmed)
+{
     int go = 0;
-    for (int i = 0; i < 4; i++) {
+    for (int i = 0; i < n; i++) {
         if (!((shaded >> i) & 1)) continue;
         const surface *sf = &sh[i].sf;
         const kdrt_material *m = sf->m;
@@ -569,16 +603,15 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         go |= 1 << i;
     }
     if (go) {
-        trace4(ctx, r, go, depth + 1, w, rng, rmed, tmp, counters);
-        for (int i = 0; i < 4; i++)
+        trace_go(ctx, n, r, go, depth + 1, w, rng, rmed, tmp, counters);
+        for (int i = 0; i < n; i++)
             if ((go >> i) & 1) {
                 const kdrt_material *m = sh[i].sf.m;
                 for (int k = 0; k < 3; k++) rgb[3 * i + k] += sh[i].transparency * m->transmission_filter[k] * tmp[3 * i + k];
             }
     }
-    float mix[4][3];
     go = 0;
-    for (int i = 0; i < 4; i++) {
+    for (int i = 0; i < n; i++) {
         if (!((shaded >> i) & 1)) continue;
         const surface *sf = &sh[i].sf;
         const kdrt_material *m = sf->m;
@@ -598,20 +631,38 @@ static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shade
         go |= 1 << i;
     }
     if (go) {
-        trace4(ctx, r, go, depth + 1, w, rng, med, tmp, counters);   /* mirrors stay in the medium */
-        for (int i = 0; i < 4; i++)
+        trace_go(ctx, n, r, go, depth + 1, w, rng, med, tmp, counters);   /* mirrors stay in the medium */
+        for (int i = 0; i < n; i++)
             if ((go >> i) & 1)
                 for (int k = 0; k < 3; k++) rgb[3 * i + k] += mix[i][k] * tmp[3 * i + k];
     }
 }
 
+static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
+                       const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                       kdrt__counters *counters)
+{
+    if (!shaded || depth >= ctx->opt.max_depth) return;
+    SECONDARY_SCRATCH(4);
+    secondary_lanes(ctx, 4, sh, shaded, depth, weight, rng, med, rgb, counters, SECONDARY_SCRATCH_ARGS);
+}
+
+static void secondary16(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
+                        const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                        kdrt__counters *counters)
+{
+    if (!shaded || depth >= ctx->opt.max_depth) return;
+    SECONDARY_SCRATCH(16);
+    secondary_lanes(ctx, 16, sh, shaded, depth, weight, rng, med, rgb, counters, SECONDARY_SCRATCH_ARGS);
+}
+
 /* trace() for the rays of the lanes set in `lanes` (n = 4 or 16 lanes), into rgb + 3 i: the
  * closest hits as one packet, then each lane's shading as in trace(), light by light in the same
  * order, except that the shadow rays of a point or spot light go out as one packet for all lanes,
- * and the refracted and the reflected rays as packets of four (secondary4, per group of four
- * lanes). Each lane computes the same values in the same order as trace() does alone (area
- * lights and emitters stay per lane, with the lane's own sampling state), so the colours are
- * bit-identical. A single ray takes trace() itself. */
+ * and the refracted and the reflected rays as packets too (secondary4 or secondary16). Each
+ * lane computes the same values in the same order as trace() does alone (area lights and
+ * emitters stay per lane, with the lane's own sampling state), so the colours are bit-identical.
+ * A single ray takes trace() itself. */
 static inline __attribute__((always_inline)) void trace_lanes(const kdrt__render_ctx *ctx, const int n,
                                                               const kdrt_ray *rays, int lanes, uint32_t depth,
                                                               const float *weight, kdrt__rng *const *rng,
@@ -664,8 +715,8 @@ static inline __attribute__((always_inline)) void trace_lanes(const kdrt__render
     }
     for (int i = 0; i < n; i++)
         if ((lit >> i) & 1) emitters_light(ctx, &sh[i].sf, sh[i].opacity, rng[i], rgb + 3 * i, counters);
-    for (int g = 0; g < n; g += 4)
-        secondary4(ctx, sh + g, (shaded >> g) & 15, depth, weight + g, rng + g, med + g, rgb + 3 * g, counters);
+    if (n == 16) secondary16(ctx, sh, shaded, depth, weight, rng, med, rgb, counters);
+    else secondary4(ctx, sh, shaded, depth, weight, rng, med, rgb, counters);
 }
 
 static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
@@ -673,6 +724,13 @@ static void trace4(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes,
                    kdrt__counters *counters)
 {
     trace_lanes(ctx, 4, rays, lanes, depth, weight, rng, med, rgb, counters);
+}
+
+static void trace16(const kdrt__render_ctx *ctx, const kdrt_ray *rays, int lanes, uint32_t depth,
+                    const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
+                    kdrt__counters *counters)
+{
+    trace_lanes(ctx, 16, rays, lanes, depth, weight, rng, med, rgb, counters);
 }
 
 /* Camera rays through the n image points of the lanes set, traced by trace_lanes. */
