@@ -562,18 +562,10 @@ static inline __attribute__((always_inline)) void trace_go(const kdrt__render_ct
  * bench_render bunny (mirror floor), kdrt_render(): 1.2 % fewer instructions and 10.5 % fewer
  * mispredicted branches; the same colours (test_render's packets_match_single).
  *
- * Per lane of secondary_lanes (declared by its callers, n lanes each, tir_weight zeroed): the
- * rays and their weights, their colours (tmp, 3 per lane), the share of total internal
- * reflection, the reflected rays' colour mix, the media entered by this bounce's refracted rays
- * (inner), stacks with a medium taken from under others (popped), and the medium each traced ray
- * travels in (rmed). */
-#define SECONDARY_SCRATCH(N)                                                                      \
-    kdrt_ray r[N];                                                                                \
-    float w[N], tmp[3 * (N)], tir_weight[N] = {0.0f}, mix[N][3];                                  \
-    medium inner[N];                                                                              \
-    medium popped[N][MEDIA_COPIES];                                                               \
-    const medium *rmed[N]
-#define SECONDARY_SCRATCH_ARGS r, w, tmp, tir_weight, mix, inner, popped, rmed
+ * Per lane, in arrays of the caller's (SECONDARY below): the rays and their weights, their colours
+ * (tmp, 3 per lane), the share of total internal reflection (zeroed), the reflected rays' colour
+ * mix, the media entered by this bounce's refracted rays (inner), stacks with a medium taken from
+ * under others (popped), and the medium each traced ray travels in (rmed). */
 
 static inline __attribute__((always_inline)) void secondary_lanes(
     const kdrt__render_ctx *ctx, const int n, const shading *sh, int shaded, uint32_t depth,
@@ -638,23 +630,23 @@ static inline __attribute__((always_inline)) void secondary_lanes(
     }
 }
 
-static void secondary4(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
-                       const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
-                       kdrt__counters *counters)
-{
-    if (!shaded || depth >= ctx->opt.max_depth) return;
-    SECONDARY_SCRATCH(4);
-    secondary_lanes(ctx, 4, sh, shaded, depth, weight, rng, med, rgb, counters, SECONDARY_SCRATCH_ARGS);
-}
-
-static void secondary16(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,
-                        const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb,
-                        kdrt__counters *counters)
-{
-    if (!shaded || depth >= ctx->opt.max_depth) return;
-    SECONDARY_SCRATCH(16);
-    secondary_lanes(ctx, 16, sh, shaded, depth, weight, rng, med, rgb, counters, SECONDARY_SCRATCH_ARGS);
-}
+/* secondary_lanes for N lanes, with its per-lane arrays sized N: secondary4's frame stays small
+ * for trace()'s single rays (944 bytes against 3248 for secondary16). */
+#define SECONDARY(name, N)                                                                          \
+    static void name(const kdrt__render_ctx *ctx, const shading *sh, int shaded, uint32_t depth,    \
+                     const float *weight, kdrt__rng *const *rng, const medium *const *med, float *rgb, \
+                     kdrt__counters *counters)                                                      \
+    {                                                                                               \
+        if (!shaded || depth >= ctx->opt.max_depth) return;                                         \
+        kdrt_ray r[N];                                                                              \
+        float w[N], tmp[3 * (N)], tir_weight[N] = {0.0f}, mix[N][3];                                \
+        medium inner[N], popped[N][MEDIA_COPIES];                                                   \
+        const medium *rmed[N];                                                                      \
+        secondary_lanes(ctx, N, sh, shaded, depth, weight, rng, med, rgb, counters, r, w, tmp,      \
+                        tir_weight, mix, inner, popped, rmed);                                      \
+    }
+SECONDARY(secondary4, 4)
+SECONDARY(secondary16, 16)
 
 /* trace() for the rays of the lanes set in `lanes` (n = 4 or 16 lanes), into rgb + 3 i: the
  * closest hits as one packet, then each lane's shading as in trace(), light by light in the same
