@@ -44,6 +44,7 @@
  * and index buffers (reported separately), and the peak during the build. */
 #define _POSIX_C_SOURCE 200809L
 #include "kdrt.h"
+#include "bench_common.h"
 
 #include <math.h>
 #include <omp.h>
@@ -426,29 +427,10 @@ static bool memory_monitor(void *user, ssize_t bytes, bool post)
 static RTCScene embree_scene(RTCDevice dev, const kdrt_scene *scene, double *seconds, long long *held,
                              long long *peak)
 {
-    kdrt_scene_info info;
-    kdrt_scene_get_info(scene, &info);
-    const float *pos;
-    const uint32_t *idx;
-    kdrt_scene_get_arrays(scene, &pos, &idx);
     long long before = __atomic_load_n(&embree_bytes, __ATOMIC_RELAXED);
     __atomic_store_n(&embree_peak, before, __ATOMIC_RELAXED);
     double t0 = now();
-    RTCScene s = rtcNewScene(dev);
-    rtcSetSceneFlags(s, RTC_SCENE_FLAG_NONE);
-    rtcSetSceneBuildQuality(s, RTC_BUILD_QUALITY_HIGH);
-    RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
-    rtcSetGeometryBuildQuality(g, RTC_BUILD_QUALITY_HIGH);
-    float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-                                        (size_t)info.vertex_count);
-    uint32_t *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
-                                           (size_t)info.triangle_count);
-    memcpy(vb, pos, 3 * sizeof(float) * (size_t)info.vertex_count);
-    memcpy(ib, idx, 3 * sizeof(uint32_t) * (size_t)info.triangle_count);
-    rtcCommitGeometry(g);
-    rtcAttachGeometry(s, g);
-    rtcReleaseGeometry(g);
-    rtcCommitScene(s);
+    RTCScene s = kdrt_bench_embree_scene(dev, scene, RTC_SCENE_FLAG_NONE);
     *seconds = now() - t0;
     *held = __atomic_load_n(&embree_bytes, __ATOMIC_RELAXED) - before;
     *peak = __atomic_load_n(&embree_peak, __ATOMIC_RELAXED) - before;

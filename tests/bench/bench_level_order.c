@@ -33,10 +33,8 @@
 #define _POSIX_C_SOURCE 200809L
 #include "kdrt.h"
 #include "kdtree/traverse.h"
+#include "bench_common.h"
 
-#ifdef KDRT_HAVE_EMBREE
-#  include <embree3/rtcore.h>
-#endif
 
 #include <math.h>
 #include <stdint.h>
@@ -391,13 +389,8 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
     kdrt_scene_get_info(scene, &si);
     fprintf(txt, "triangles %llu, kdrt build %.2f s\n", (unsigned long long)si.triangle_count, tb);
 
-    /* camera: bench_progressive.c fit_camera() */
-    float c[3], eye[3], up[3] = {0, 1, 0}, d[3] = {0, 0.35f, 1};
-    for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
-    for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
-    kdrt_camera *cam = NULL;
-    if (kdrt_camera_create(eye, c, up, 45.0f, W, H, &cam) != KDRT_OK) return -1;
-    kdrt_camera_fit_scene(cam, kdrt_tree_scene(tree));
+    kdrt_camera *cam = kdrt_bench_fit_camera(tree, W, H);   /* bench_progressive's view */
+    if (!cam) return -1;
 
 #ifdef KDRT_HAVE_EMBREE
     RTCDevice dev = rtcNewDevice("threads=1");
@@ -408,25 +401,8 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY8_SUPPORTED),
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY4_SUPPORTED),
            (long)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_BACKFACE_CULLING_ENABLED));
-    const float *pos;
-    const uint32_t *idx;
-    kdrt_scene_get_arrays(scene, &pos, &idx);
     t0 = now();
-    RTCScene es = rtcNewScene(dev);
-    rtcSetSceneFlags(es, RTC_SCENE_FLAG_NONE);
-    rtcSetSceneBuildQuality(es, RTC_BUILD_QUALITY_HIGH);
-    RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
-    rtcSetGeometryBuildQuality(g, RTC_BUILD_QUALITY_HIGH);
-    float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-                                        (size_t)si.vertex_count);
-    uint32_t *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
-                                           (size_t)si.triangle_count);
-    memcpy(vb, pos, 3 * sizeof(float) * (size_t)si.vertex_count);
-    memcpy(ib, idx, 3 * sizeof(uint32_t) * (size_t)si.triangle_count);
-    rtcCommitGeometry(g);
-    rtcAttachGeometry(es, g);
-    rtcReleaseGeometry(g);
-    rtcCommitScene(es);
+    RTCScene es = kdrt_bench_embree_scene(dev, scene, RTC_SCENE_FLAG_NONE);
     fprintf(txt, "embree build %.2f s\n", now() - t0);
 #else
     embree_scene es = NULL;

@@ -27,6 +27,7 @@
  * the first thread count, for valgrind (one_frame).
  * Run from the build directory, e.g. ./tests/bench/bench_progressive --json > progressive.json */
 #include "kdrt.h"
+#include "bench_common.h"
 
 #include <math.h>
 #include <pthread.h>
@@ -200,19 +201,6 @@ static kdrt_status load(const char *path, kdrt_tree **tree, double *seconds)
     return s;
 }
 
-static kdrt_camera *fit_camera(kdrt_tree *tree, uint32_t w, uint32_t h)
-{
-    kdrt_scene_info si;
-    kdrt_scene_get_info(kdrt_tree_scene(tree), &si);
-    float c[3], eye[3], up[3] = {0, 1, 0}, d[3] = {0, 0.35f, 1};
-    for (int i = 0; i < 3; i++) c[i] = 0.5f * (si.bounds_min[i] + si.bounds_max[i]);
-    for (int i = 0; i < 3; i++) eye[i] = c[i] + d[i];
-    kdrt_camera *cam = NULL;
-    if (kdrt_camera_create(eye, c, up, 45.0f, w, h, &cam) != KDRT_OK) return NULL;
-    kdrt_camera_fit_scene(cam, kdrt_tree_scene(tree));
-    return cam;
-}
-
 static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, int changes, result *r)
 {
     uint32_t w, h;
@@ -310,7 +298,7 @@ static int run_scene(kdrt_tree *tree, kdrt_camera *cam, int threads, int runs, i
         if (kdrt_job_start(tree, cam, &o, latency_cb, &lat, &job) != KDRT_OK) return 1;
         double *samples = malloc(3 * (size_t)changes * sizeof *samples);
         double *restart = samples + changes, *in_frame = samples + 2 * changes;
-        kdrt_camera *moving = fit_camera(tree, w, h);
+        kdrt_camera *moving = kdrt_bench_fit_camera(tree, w, h);
         uint64_t rng = 88172645463325252ull;
         double frame_time = r->level_time[r->levels - 1];
         int got = 0;
@@ -366,7 +354,7 @@ static int oneshot_cpu(kdrt_tree *tree, uint32_t lw, uint32_t lh, int runs, doub
     kdrt_render_options o;
     kdrt_render_options_init(&o);
     o.threads = 1;
-    kdrt_camera *cam = fit_camera(tree, lw, lh);
+    kdrt_camera *cam = kdrt_bench_fit_camera(tree, lw, lh);
     float *img = malloc((size_t)lw * lh * 3 * sizeof(float));
     *best = INFINITY;
     for (int i = 0; cam && img && i < runs; i++) {
@@ -565,7 +553,7 @@ int main(int argc, char **argv)
         }
         const char *name = strrchr(scenes[s], '/');
         name = name ? name + 1 : scenes[s];
-        kdrt_camera *cam = fit_camera(tree, w, h);
+        kdrt_camera *cam = kdrt_bench_fit_camera(tree, w, h);
         if (frame) {
             int rc = !cam || one_frame(tree, cam, !strcmp(frame, "job"), thread_list[0], grid);
             if (rc) fprintf(stderr, "bench_progressive: %s: %s\n", name, kdrt_last_error());

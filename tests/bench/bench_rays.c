@@ -34,6 +34,7 @@
 #include "kdtree/kdtree.h"
 #include "kdtree/traverse.h"
 #include "kdtree/triangle.h"
+#include "bench_common.h"
 
 #include <math.h>
 #include <omp.h>
@@ -492,27 +493,8 @@ static size_t count_leaks(const ray_set *s, const kdrt_hit *hits)
 #ifdef KDRT_HAVE_EMBREE
 static RTCScene embree_scene(RTCDevice dev, const kdrt_scene *scene, int robust, double *build_s)
 {
-    kdrt_scene_info info;
-    kdrt_scene_get_info(scene, &info);
-    const float *pos;
-    const uint32_t *idx;
-    kdrt_scene_get_arrays(scene, &pos, &idx);
     double t0 = now();
-    RTCScene s = rtcNewScene(dev);
-    rtcSetSceneFlags(s, robust ? RTC_SCENE_FLAG_ROBUST : RTC_SCENE_FLAG_NONE);
-    rtcSetSceneBuildQuality(s, RTC_BUILD_QUALITY_HIGH);
-    RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
-    rtcSetGeometryBuildQuality(g, RTC_BUILD_QUALITY_HIGH);
-    float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-                                        (size_t)info.vertex_count);
-    uint32_t *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
-                                           (size_t)info.triangle_count);
-    memcpy(vb, pos, 3 * sizeof(float) * (size_t)info.vertex_count);
-    memcpy(ib, idx, 3 * sizeof(uint32_t) * (size_t)info.triangle_count);
-    rtcCommitGeometry(g);
-    rtcAttachGeometry(s, g);
-    rtcReleaseGeometry(g);
-    rtcCommitScene(s);
+    RTCScene s = kdrt_bench_embree_scene(dev, scene, robust ? RTC_SCENE_FLAG_ROBUST : RTC_SCENE_FLAG_NONE);
     *build_s = now() - t0;
     return s;
 }
