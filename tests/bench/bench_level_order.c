@@ -534,18 +534,18 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
 
 int main(int argc, char **argv)
 {
-    int reps = 41, warm = 2, json = 0, n = 0, bad = 0;
+    static const char usage[] = "usage: bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...\n";
+    int reps = 41, warm = 2, json = 0, n = 0, bad = 0, unknown = 0;
+    const char **scenes = xmalloc((size_t)argc * sizeof *scenes);
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--json")) json = 1;
         else if (!strcmp(argv[i], "--reps") && i + 1 < argc) reps = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--warmup") && i + 1 < argc) warm = atoi(argv[++i]);
-        else if (argv[i][0] == '-') {
-            fprintf(stderr, "usage: bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...\n");
-            return 2;
-        } else n++;
+        else if (argv[i][0] == '-') unknown = 1;
+        else scenes[n++] = argv[i];
     }
-    if (n == 0) {
-        fprintf(stderr, "usage: bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...\n");
+    if (unknown || n == 0) {
+        fputs(usage, stderr);
         return 2;
     }
     if (reps > 200 || reps < 1 || warm < 0) {
@@ -554,13 +554,8 @@ int main(int argc, char **argv)
     }
     if (json) printf("[");
     int first = 1;
-    for (int i = 1; i < argc; i++) {
-        if (!strcmp(argv[i], "--reps") || !strcmp(argv[i], "--warmup")) {
-            i++;
-            continue;
-        }
-        if (argv[i][0] == '-') continue;
-        const int rc = run_scene(argv[i], reps, warm, json, first);
+    for (int i = 0; i < n; i++) {
+        const int rc = run_scene(scenes[i], reps, warm, json, first);
         if (rc < 0) {
             bad = 1;
             continue;
@@ -569,5 +564,6 @@ int main(int argc, char **argv)
         if (rc > 0 && !json) bad = 1;
     }
     if (json) printf("]\n");
+    free(scenes);
     return bad;
 }
