@@ -310,11 +310,10 @@ static void run_frame(kdrt_job *job, worker *w)
         for (;;) {
             uint32_t k = __atomic_fetch_add(&job->next_piece, 1, __ATOMIC_RELAXED);
             if (k >= f->piece_n) break;
-            bool ok = true;
             float *scratch = f->scratch + 6 * (size_t)f->w * k;
-            for (uint32_t i = f->piece_start[k]; ok && i < f->piece_start[k + 1]; i++)
-                ok = kdrt__prog_row(&job->ctx, f, p, i, &job->cancel, scratch, &w->counters);
-            if (!ok) break;
+            if (!kdrt__prog_items(&job->ctx, f, p, f->piece_start[k], f->piece_start[k + 1], &job->cancel, scratch,
+                                  &w->counters))
+                break;
         }
         w->busy += thread_cpu() - t0;
         if (barrier(job)) return;

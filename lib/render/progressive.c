@@ -347,15 +347,18 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
      * 0-1 and 2-3: KDRT__BLOCK must be even (kdrt__item_rows_even). */
     /* Bit k = 2 dj + c of these masks is point c (0 left, 1 right) of grid row dj of a quad column. */
     uint32_t ry[KDRT__BLOCK], rows_in = 0, rows_old = 0;
+    float fy[KDRT__BLOCK];
     for (uint32_t dj = 0; dj < KDRT__BLOCK; dj++) {
         if (r0 + dj >= f->gy_n) continue;
         ry[dj] = f->gy[r0 + dj];
+        fy[dj] = (float)ry[dj] + 0.5f;
         rows_in |= 3u << (2 * dj);
         if (!p->first && on_grid(ry[dj], f->h, s2)) rows_old |= 3u << (2 * dj);
     }
     const uint32_t left = 0x55u & ((1u << (2 * KDRT__BLOCK)) - 1u), right = left << 1;
     for (uint32_t qc = ca; qc < cb; qc += 2) {
         const uint32_t col[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : 0};
+        const float fx[2] = {(float)col[0] + 0.5f, (float)col[1] + 0.5f};
         const uint32_t cols_in = left | (qc + 1 < cb ? right : 0);
         const uint32_t cols_old = p->first ? 0
                                            : (on_grid(col[0], f->w, s2) ? left : 0) |
@@ -366,8 +369,8 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
             x[g] = col[k & 1u];
             y[g] = ry[dj];
             r[g] = dj;
-            cx[g] = (float)x[g] + 0.5f;
-            cy[g] = (float)y[g] + 0.5f;
+            cx[g] = fx[k & 1u];
+            cy[g] = fy[dj];
             g++;
         }
     }
@@ -400,14 +403,19 @@ static bool trace_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const k
         trace_packet(ctx, gx + i, gy + i, cx + i, cy + i, g, rgb, counters);
         double t1 = kdrt__now();
         float per = (float)((t1 - t) / g);
-        /* the writes are timed with the next run */
+        /* the writes are timed with the next run; the run's pixels per row are counted and its
+         * rows' times added once per run, not once per pixel */
+        uint32_t in_row[KDRT__BLOCK] = {0};
         for (uint32_t k = i; k < i + g; k++) {
             size_t at = (size_t)gy[k] * w + gx[k];
             memcpy(f->canvas + 3 * at, rgb + 3 * (k - i), 3 * sizeof(float));
             f->traced[at]++;
             f->cost[at] = per;
-            row_time[gr[k]] += per;
-            row_n[gr[k]]++;
+            in_row[gr[k]]++;
+        }
+        for (uint32_t r = 0; r < KDRT__BLOCK; r++) {
+            row_time[r] += (double)per * in_row[r];
+            row_n[r] += in_row[r];
         }
         t = t1;
     }
@@ -487,33 +495,44 @@ static void lerp_rows(float *restrict o, const float *restrict top, const float 
     for (size_t k = 0; k < n; k++) o[k] = top[k] + fy * (bottom[k] - top[k]);
 }
 
-/* A grid row interpolated along x: traced pixels copied, the others a + fx (b - a). */
-static void interp_x(const float *src, uint32_t w, const uint32_t *ix0, const uint32_t *ix1,
-                     const float *fxs, float *dst)
+/* A grid row interpolated along x, cell by cell: the grid columns x0 = 0, s, 2s, ... and w - 1
+ * copied, the columns between x0 and x1 = min(x0 + s, w - 1) a + fx (b - a), with fx[x] from
+ * columns(). Per cell instead of per pixel through ix0 and ix1 (the same expressions, so the
+ * same values): callgrind, bunny job frame with a callback, 28 -> 9 instructions per pixel. */
+static void interp_x(const float *restrict src, uint32_t w, uint32_t s, const float *restrict fxs,
+                     float *restrict dst)
 {
-    for (uint32_t x = 0; x < w; x++) {
-        const float *a = src + 3 * ix0[x], *b = src + 3 * ix1[x];
-        float fx = fxs[x];
-        float *o = dst + 3 * x;
-        if (fx == 0.0f) {
-            o[0] = a[0]; o[1] = a[1]; o[2] = a[2];
-        } else {
-            for (int k = 0; k < 3; k++) o[k] = a[k] + fx * (b[k] - a[k]);
+    for (uint32_t x0 = 0; x0 < w; x0 += s) {
+        const uint32_t x1 = x0 + s < w - 1 ? x0 + s : w - 1;
+        const float a0 = src[3 * (size_t)x0], a1 = src[3 * (size_t)x0 + 1], a2 = src[3 * (size_t)x0 + 2];
+        const float d0 = src[3 * (size_t)x1] - a0, d1 = src[3 * (size_t)x1 + 1] - a1,
+                    d2 = src[3 * (size_t)x1 + 2] - a2;
+        float *o = dst + 3 * (size_t)x0;
+        o[0] = a0; o[1] = a1; o[2] = a2;
+        for (uint32_t x = x0 + 1; x < x1; x++) {
+            const float f = fxs[x];
+            o += 3;
+            o[0] = a0 + f * d0;
+            o[1] = a1 + f * d1;
+            o[2] = a2 + f * d2;
         }
     }
+    memcpy(dst + 3 * ((size_t)w - 1), src + 3 * ((size_t)w - 1), 3 * sizeof(float));   /* on every grid */
 }
 
 /* Interpolate the rows [y0, y0 + s) of the image (y0 a multiple of s) into out (the whole
  * image). Bilinear: weights (1-fx)(1-fy), fx(1-fy), (1-fx)fy, fx fy on the four surrounding
  * traced pixels, evaluated as a lerp along x on the two bounding grid rows and one along y
- * between them. Separating it this way does the x lerps once per band instead of once per row
- * (per pixel about one multiply-add per channel, vectorisable), with the same floating-point
+ * between them. Separating it this way does the x lerps once per grid row instead of once per
+ * row (per pixel about one multiply-add per channel, vectorisable), with the same floating-point
  * expressions as before: top = a + fx (b - a), out = top + fy (bottom - top). Exact at traced
- * pixels and continuous across cells, so refining never makes a pixel jump. scratch holds 6 w
- * floats. */
+ * pixels and continuous across cells, so refining never makes a pixel jump. rows[0] and rows[1]
+ * are 3 w floats each, the x lerps of the band's top and bottom grid rows; rows[0] already holds
+ * the top one when top_ready (the bottom row of the band above). On return rows[0] holds this
+ * band's bottom row, for the band below. */
 static void interp_band(const float *canvas, uint32_t w, uint32_t h, uint32_t s, uint32_t y0,
                         bool thesis, const uint32_t *ix0, const uint32_t *ix1, const float *fx,
-                        float *scratch, float *out)
+                        float *rows[2], bool top_ready, float *out)
 {
     uint32_t y1 = y0 + s < h - 1 ? y0 + s : h - 1;
     uint32_t yend = y0 + s < h ? y0 + s : h;
@@ -523,9 +542,9 @@ static void interp_band(const float *canvas, uint32_t w, uint32_t h, uint32_t s,
         return;
     }
     size_t rw = 3 * (size_t)w;
-    float *top = scratch, *bottom = scratch + rw;
-    interp_x(canvas + (size_t)y0 * rw, w, ix0, ix1, fx, top);
-    if (y1 > y0) interp_x(canvas + (size_t)y1 * rw, w, ix0, ix1, fx, bottom);
+    float *top = rows[0], *bottom = rows[1];
+    if (!top_ready) interp_x(canvas + (size_t)y0 * rw, w, s, fx, top);
+    if (y1 > y0) interp_x(canvas + (size_t)y1 * rw, w, s, fx, bottom);
     for (uint32_t y = y0; y < yend; y++) {
         float *o = out + (size_t)y * rw;
         if (y == y0) {
@@ -536,6 +555,19 @@ static void interp_band(const float *canvas, uint32_t w, uint32_t h, uint32_t s,
             lerp_rows(o, top, bottom, (float)(y - y0) / (float)(y1 - y0), rw);
         }
     }
+    rows[0] = bottom;
+    rows[1] = top;
+}
+
+/* The bands y0 = first, first + s, ... < end of the image interpolated in order, each band's top
+ * row being the one below it (interp_band). scratch: 6 w floats. */
+static void interp_bands(const kdrt__prog_frame *f, uint32_t s, const uint32_t *ix0, const uint32_t *ix1,
+                         const float *fx, uint32_t first, uint32_t end, float *scratch, float *out)
+{
+    float *rows[2] = {scratch, scratch + 3 * (size_t)f->w};
+    for (uint32_t y0 = first; y0 < end; y0 += s)
+        interp_band(f->canvas, f->w, f->h, s, y0, f->interpolation == KDRT_INTERP_THESIS, ix0, ix1, fx, rows,
+                    y0 > first, out);
 }
 
 kdrt_status kdrt__prog_interp_image(const kdrt__prog_frame *f, uint32_t s, float *out)
@@ -549,25 +581,20 @@ kdrt_status kdrt__prog_interp_image(const kdrt__prog_frame *f, uint32_t s, float
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory interpolating a %ux%u image", w, h);
     }
     columns(w, s, ix, ix + w, fx);
-    for (uint32_t y0 = 0; y0 < h; y0 += s)
-        interp_band(f->canvas, w, h, s, y0, f->interpolation == KDRT_INTERP_THESIS, ix, ix + w, fx,
-                    fx + w, out);
+    interp_bands(f, s, ix, ix + w, fx, 0, h, fx + w, out);
     free(ix);
     free(fx);
     return KDRT_OK;
 }
 
-bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
-                    uint32_t item, const int32_t *cancel, float *scratch, kdrt__counters *counters)
+/* One work item of phase p (a TRACE, CORNERS or ADAPTIVE one; INTERP runs are kdrt__prog_items'). */
+static bool do_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p, uint32_t item,
+                    const int32_t *cancel, kdrt__counters *counters)
 {
     uint32_t w = f->w, y = f->rows[item];
     switch (p->kind) {
     case KDRT__PHASE_TRACE: return trace_item(ctx, f, p, item, cancel, counters);
-    case KDRT__PHASE_INTERP:
-        if (cancelled(cancel)) return false;
-        interp_band(f->canvas, w, f->h, p->spacing, y, f->interpolation == KDRT_INTERP_THESIS,
-                    f->ix0, f->ix1, f->fx, scratch, image_of(f, p->spacing));
-        return true;
+    case KDRT__PHASE_INTERP: return false;   /* not reached */
     case KDRT__PHASE_CORNERS: {
         /* The same corner rays as kdrt_render()'s adaptive pass 1 (frame.c). */
         float *row = f->corners + 3 * (size_t)y * (w + 1);
@@ -590,6 +617,24 @@ bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt
         return true;
     }
     }
+    return true;
+}
+
+bool kdrt__prog_items(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p, uint32_t first,
+                      uint32_t end, const int32_t *cancel, float *scratch, kdrt__counters *counters)
+{
+    if (p->kind == KDRT__PHASE_INTERP) {
+        /* The items are consecutive bands: each band's top grid row is the one below it. */
+        float *rows[2] = {scratch, scratch + 3 * (size_t)f->w};
+        for (uint32_t i = first; i < end; i++) {
+            if (cancelled(cancel)) return false;
+            interp_band(f->canvas, f->w, f->h, p->spacing, f->rows[i], f->interpolation == KDRT_INTERP_THESIS,
+                        f->ix0, f->ix1, f->fx, rows, i > first, image_of(f, p->spacing));
+        }
+        return true;
+    }
+    for (uint32_t i = first; i < end; i++)
+        if (!do_item(ctx, f, p, i, cancel, counters)) return false;
     return true;
 }
 

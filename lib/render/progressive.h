@@ -92,13 +92,14 @@ uint32_t kdrt__prog_phases(uint32_t s0, bool adaptive, bool interp, kdrt__phase 
  * balance the prediction's error (see split). */
 void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces, uint32_t threads);
 
-/* Do phase p for work item `item` of the plan: 4 grid rows by up to 16 grid columns (TRACE), an
- * image row (ADAPTIVE), a corner row (CORNERS) or a band of rows (INTERP, using scratch: 6 w
- * floats of the caller's own). Returns
- * false when *cancel became nonzero during it (it is then partly done; the frame is being
- * abandoned). Tracing reads the cancel flag every few pixels. */
-bool kdrt__prog_row(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p,
-                    uint32_t item, const int32_t *cancel, float *scratch, kdrt__counters *counters);
+/* Do phase p for the work items [first, end) of the plan, in order (a piece): each item 4 grid
+ * rows by up to 16 grid columns (TRACE), an image row (ADAPTIVE), a corner row (CORNERS) or a
+ * band of rows (INTERP, using scratch: 6 w floats of the caller's own; consecutive bands share a
+ * grid row, interpolated along x once). Returns false when *cancel became nonzero during it (the
+ * run is then partly done; the frame is being abandoned). Tracing reads the cancel flag every
+ * few pixels, interpolation once per band. */
+bool kdrt__prog_items(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p, uint32_t first,
+                      uint32_t end, const int32_t *cancel, float *scratch, kdrt__counters *counters);
 
 /* After phase p finished (serial): add its TRACE items' costs and counts to the row sums. */
 void kdrt__prog_fold(kdrt__prog_frame *f, const kdrt__phase *p);

@@ -277,6 +277,24 @@ static bool on_grid(uint32_t v, uint32_t n, uint32_t s)
     return v % s == 0 || v == n - 1;
 }
 
+/* The bilinear value at (x, y) of the level of spacing sp, from the traced pixels of ref: the
+ * cell's corners are the grid columns x0 <= x <= x1 and rows y0 <= y <= y1 (the multiples of sp
+ * and the last column and row), in double precision. */
+static void bilinear_at(const float *ref, uint32_t w, uint32_t h, uint32_t sp, uint32_t x, uint32_t y,
+                        float out[3])
+{
+    uint32_t x0 = x / sp * sp, y0 = y / sp * sp;
+    uint32_t x1 = x0 + sp < w - 1 ? x0 + sp : w - 1, y1 = y0 + sp < h - 1 ? y0 + sp : h - 1;
+    if (x == w - 1) x0 = x1 = x;
+    if (y == h - 1) y0 = y1 = y;
+    double fx = x1 > x0 ? (double)(x - x0) / (x1 - x0) : 0.0, fy = y1 > y0 ? (double)(y - y0) / (y1 - y0) : 0.0;
+    for (int ch = 0; ch < 3; ch++) {
+        double a = ref[3 * ((size_t)y0 * w + x0) + ch], b = ref[3 * ((size_t)y0 * w + x1) + ch];
+        double c = ref[3 * ((size_t)y1 * w + x0) + ch], d = ref[3 * ((size_t)y1 * w + x1) + ch];
+        out[ch] = (float)((1 - fy) * ((1 - fx) * a + fx * b) + fy * ((1 - fx) * c + fx * d));
+    }
+}
+
 static void check_levels(int interpolation)
 {
     kdrt_tree *t = small_scene();
@@ -328,6 +346,15 @@ static void check_levels(int interpolation)
         size_t a = 3 * (size_t)8, b = 3 * (size_t)16, m = 3 * (size_t)12;
         for (int ch = 0; ch < 3; ch++)
             assert_float_equal(img[m + ch], 0.5f * (ref[a + ch] + ref[b + ch]), 1e-6f);
+        /* and every pixel of every level is the bilinear blend of its cell's four corners */
+        for (uint32_t i = 0; i + 1 < r.count; i++)
+            for (uint32_t y = 0; y < h; y++)
+                for (uint32_t x = 0; x < w; x++) {
+                    float want[3];
+                    bilinear_at(ref, w, h, spacings[i], x, y, want);
+                    for (int ch = 0; ch < 3; ch++)
+                        assert_float_equal(r.images[i][3 * ((size_t)y * w + x) + ch], want[ch], 1e-5f);
+                }
     }
     assert_memory_equal(r.images[r.count - 1], ref, (size_t)w * h * 3 * sizeof(float));
     assert_all_traced_once(job, w, h);
