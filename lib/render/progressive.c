@@ -38,7 +38,7 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
         goto sized;
     }
     free(f->row_cost); free(f->row_traced); free(f->rows); free(f->pred);
-    free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n); free(f->gx); free(f->gy);
+    free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n); free(f->gx); free(f->gy); free(f->gy_pred);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->piece_start); free(f->scratch);
     f->row_cost = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_cost);
     f->row_traced = kdrt__calloc_array((size_t)h + 1, sizeof *f->row_traced);
@@ -48,6 +48,7 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     f->rows = kdrt__malloc_array(items, sizeof *f->rows);
     f->gx = kdrt__malloc_array(w, sizeof *f->gx);
     f->gy = kdrt__malloc_array(h, sizeof *f->gy);
+    f->gy_pred = kdrt__malloc_array(h, sizeof *f->gy_pred);
     f->pred = kdrt__malloc_array(items, sizeof *f->pred);
     f->xa = kdrt__malloc_array(items, sizeof *f->xa);
     f->xb = kdrt__malloc_array(items, sizeof *f->xb);
@@ -59,7 +60,7 @@ kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, 
     f->piece_start = kdrt__malloc_array((size_t)pieces + 1, sizeof *f->piece_start);
     f->scratch = kdrt__malloc_array((size_t)pieces * w, 6 * sizeof *f->scratch);
     f->piece_capacity = pieces;
-    if (!f->row_cost || !f->row_traced || !f->rows || !f->gx || !f->gy || !f->pred || !f->ix0 || !f->ix1 ||
+    if (!f->row_cost || !f->row_traced || !f->rows || !f->gx || !f->gy || !f->gy_pred || !f->pred || !f->ix0 || !f->ix1 ||
         !f->fx || !f->piece_start || !f->scratch || !f->xa || !f->xb || !f->item_cost || !f->item_n) {
         f->piece_capacity = 0;   /* never reuse a partly allocated set */
         return kdrt__fail(KDRT_ERR_OUT_OF_MEMORY, "out of memory for a %ux%u job frame", w, h);
@@ -89,7 +90,7 @@ void kdrt__prog_frame_free(kdrt__prog_frame *f)
 {
     free(f->canvas); free(f->image); free(f->cost); free(f->traced);
     free(f->row_cost); free(f->row_traced); free(f->corners); free(f->aa);
-    free(f->rows); free(f->gx); free(f->gy); free(f->pred); free(f->piece_start);
+    free(f->rows); free(f->gx); free(f->gy); free(f->gy_pred); free(f->pred); free(f->piece_start);
     free(f->xa); free(f->xb); free(f->item_cost); free(f->item_n);
     free(f->ix0); free(f->ix1); free(f->fx); free(f->scratch);
     memset(f, 0, sizeof *f);
@@ -124,15 +125,21 @@ static uint32_t grid_list(uint32_t n, uint32_t s, uint32_t *out)
     return k;
 }
 
-/* New pixels of grid row y at level s among the grid columns [ca, cb), and whether the row
- * already holds traced pixels (it is a row of Y_2s): then the new ones are the columns off
- * X_2s. Column i of X_s is i * s except perhaps the last, w - 1, which is on every grid, so off
- * X_2s are the odd indices other than the last. Otherwise every column is new. */
-static uint32_t new_in_row(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t y, uint32_t ca,
-                           uint32_t cb, bool *old_row)
+/* Whether grid row j of level p (row gy[j]) is a row of Y_2s, which already holds traced pixels:
+ * row j of Y_s is j * s except perhaps the last, h - 1, which is on every grid, so the rows of
+ * Y_2s are the even indices and the last (the same as on_grid(gy[j], h, 2 s), without a
+ * division). */
+static bool old_grid_row(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t j)
 {
-    *old_row = !p->first && on_grid(y, f->h, 2 * p->spacing);
-    if (!*old_row) return cb - ca;
+    return !p->first && (j % 2 == 0 || j == f->gy_n - 1);
+}
+
+/* New pixels of grid row j at level s among the grid columns [ca, cb): in a row of Y_2s the
+ * columns off X_2s, which by the same argument are the odd indices other than the last;
+ * otherwise every column. */
+static uint32_t new_in_row(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t j, uint32_t ca, uint32_t cb)
+{
+    if (!old_grid_row(f, p, j)) return cb - ca;
     uint32_t last = f->gx_n - 1;
     return cb / 2 - ca / 2 - (ca <= last && last < cb && last % 2 == 1);
 }
@@ -224,9 +231,8 @@ static void plan_trace_item(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t 
     double pred = 0.0;
     uint32_t n = 0;
     for (uint32_t r = 0; r < rn; r++) {
-        bool old_row;
-        uint32_t y = f->gy[r0 + r], k = new_in_row(f, p, y, ca, cb, &old_row);
-        pred += predicted_per_pixel(f, p, y, old_row) * k;
+        uint32_t k = new_in_row(f, p, r0 + r, ca, cb);
+        pred += f->gy_pred[r0 + r] * k;
         n += k;
     }
     if (n == 0) return;
@@ -254,6 +260,11 @@ void kdrt__prog_plan(kdrt__prog_frame *f, const kdrt__phase *p, uint32_t pieces,
         uint32_t s = p->spacing;
         f->gx_n = grid_list(w, s, f->gx);
         f->gy_n = grid_list(h, s, f->gy);
+        /* each grid row's prediction once, not once per item of its band */
+        for (uint32_t j = 0; j < f->gy_n; j++) {
+            uint32_t y = f->gy[j];
+            f->gy_pred[j] = predicted_per_pixel(f, p, y, old_grid_row(f, p, j));
+        }
         const uint32_t tile = KDRT__ITEM_COLS;   /* square tiles of grid points */
         for (uint32_t band = 0; band < f->gy_n; band += tile)
             for (uint32_t ca = 0; ca < f->gx_n; ca += KDRT__ITEM_COLS)

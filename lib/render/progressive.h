@@ -55,6 +55,7 @@ typedef struct kdrt__prog_frame {
     uint32_t row_n;
     uint32_t *gx, *gy;        /* TRACE: the level's grid columns X_s and rows Y_s, ascending */
     uint32_t gx_n, gy_n;
+    double *gy_pred;          /* TRACE: predicted seconds per new pixel of grid row gy[j] */
     double *pred;             /* predicted seconds per item (scratch) */
     double *item_cost;        /* TRACE: seconds item i took in each of its grid rows (4 per */
     uint32_t *item_n;         /*   item), and its traced pixels there; summed into row_cost /
