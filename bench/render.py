@@ -122,10 +122,15 @@ def progressive_scaling(kdrt, tree, camera, a):
         out.append({"threads": p, "first_image_s": levels[0]["seconds"], "final_s": final,
                     "final_all": [f["seconds"] for f in frames], "oneshot_s": one,
                     "oneshot_all": oneshot, "final_over_oneshot": final["median"] / one["median"],
+                    # each job frame against the one-shot render right after it: the host's speed
+                    # changes between runs (this 2-vCPU VM runs some minutes 1.5x faster than
+                    # others), and a pair shares it more often than the two medians do
+                    "final_over_oneshot_paired": common.summary(
+                        [f["seconds"] / o for f, o in zip(frames, oneshot)]),
                     "speedup": sp, "efficiency": sp / p, "levels": levels})
-        log("  job P=%d  first image %.4f s, final %.4f s, one-shot %.4f s, ratio %.3f, S=%.3f" % (
+        log("  job P=%d  first image %.4f s, final %.4f s, one-shot %.4f s, ratio %.3f (paired %.3f), S=%.3f" % (
             p, levels[0]["seconds"]["median"], final["median"], one["median"],
-            final["median"] / one["median"], sp))
+            final["median"] / one["median"], out[-1]["final_over_oneshot_paired"]["median"], sp))
     return out
 
 

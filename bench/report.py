@@ -308,17 +308,24 @@ def render_sections(docs, lines):
     if pj:
         lines.append("Progressive jobs (`kdrt_job`, grid spacing 32 → 1, bilinear "
                      "interpolation, frames restarted on one job), against the one-shot "
-                     "`kdrt_render` of the same frame run alternately with it:\n")
+                     "`kdrt_render` of the same frame run alternately with it. \"final / "
+                     "one-shot\" divides the two medians; \"paired\" is the median over the runs "
+                     "of each job frame's time over the one-shot render that followed it, with "
+                     "its range. The targets are checked on the paired ratio: this host's speed "
+                     "changes between runs (some minutes it runs about 1.5 times faster), and a "
+                     "pair shares it more often than the two medians do:\n")
         rows = []
         for s, jobs in pj:
             for j in jobs:
                 bal = j["levels"][-1]["balance"]
                 rows.append([s["scene"], j["threads"], summ(j["first_image_s"], 2, 1e3),
                              summ(j["final_s"], 1, 1e3), summ(j["oneshot_s"], 1, 1e3),
-                             fmt(j["final_over_oneshot"], 3), fmt(j["speedup"], 3),
+                             fmt(j["final_over_oneshot"], 3),
+                             summ(j["final_over_oneshot_paired"], 3) if "final_over_oneshot_paired" in j
+                             else "–", fmt(j["speedup"], 3),
                              fmt(j["efficiency"], 3), fmt(bal["median"], 3)])
         lines.append(table(["scene", "P", "first image ms", "final ms", "one-shot ms",
-                            "final / one-shot", "S(P)", "E(P)",
+                            "final / one-shot", "paired", "S(P)", "E(P)",
                             "balance of last level (busiest/mean)"], rows) + "\n")
         lines.append("Time to each level (ms, median), %d threads:\n" % res["threads_max"])
         rows = []
@@ -405,9 +412,10 @@ def targets_section(docs, lines):
                 if res["size"] == 512:
                     rows.append(["issue 6: first image ≤ 5 ms at 512²", sc["scene"],
                                  fmt(f, 2) + " ms", "met" if f <= 5 else "not met"])
-                rows.append(["issue 6: full quality ≤ 1.10 × one-shot", sc["scene"],
-                             fmt(j["final_over_oneshot"], 3),
-                             "met" if j["final_over_oneshot"] <= 1.10 else "not met"])
+                paired = "final_over_oneshot_paired" in j
+                ratio = j["final_over_oneshot_paired"]["median"] if paired else j["final_over_oneshot"]
+                rows.append(["issue 6: full quality ≤ 1.10 × one-shot" + (" (paired)" if paired else ""),
+                             sc["scene"], fmt(ratio, 3), "met" if ratio <= 1.10 else "not met"])
     if rows:
         lines.append("### Targets of the issues, checked against this run\n")
         lines.append(table(["target", "case", "measured", "verdict"], rows) + "\n")
