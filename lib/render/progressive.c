@@ -598,14 +598,19 @@ kdrt_status kdrt__prog_interp_image(const kdrt__prog_frame *f, uint32_t s, float
     return KDRT_OK;
 }
 
-/* One work item of phase p (a TRACE, CORNERS or ADAPTIVE one; INTERP runs are kdrt__prog_items'). */
+/* One work item of phase p. An INTERP band uses rows (interp_band), whose first row already holds
+ * its top grid row when after_band: the item before it in the piece was the band above. */
 static bool do_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p, uint32_t item,
-                    const int32_t *cancel, kdrt__counters *counters)
+                    bool after_band, const int32_t *cancel, float *rows[2], kdrt__counters *counters)
 {
     uint32_t w = f->w, y = f->rows[item];
     switch (p->kind) {
     case KDRT__PHASE_TRACE: return trace_item(ctx, f, p, item, cancel, counters);
-    case KDRT__PHASE_INTERP: return false;   /* not reached */
+    case KDRT__PHASE_INTERP:
+        if (cancelled(cancel)) return false;
+        interp_band(f->canvas, w, f->h, p->spacing, y, f->interpolation == KDRT_INTERP_THESIS, f->ix0, f->ix1,
+                    f->fx, rows, after_band, image_of(f, p->spacing));
+        return true;
     case KDRT__PHASE_CORNERS: {
         /* The same corner rays as kdrt_render()'s adaptive pass 1 (frame.c). */
         float *row = f->corners + 3 * (size_t)y * (w + 1);
@@ -634,18 +639,10 @@ static bool do_item(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt
 bool kdrt__prog_items(const kdrt__render_ctx *ctx, kdrt__prog_frame *f, const kdrt__phase *p, uint32_t first,
                       uint32_t end, const int32_t *cancel, float *scratch, kdrt__counters *counters)
 {
-    if (p->kind == KDRT__PHASE_INTERP) {
-        /* The items are consecutive bands: each band's top grid row is the one below it. */
-        float *rows[2] = {scratch, scratch + 3 * (size_t)f->w};
-        for (uint32_t i = first; i < end; i++) {
-            if (cancelled(cancel)) return false;
-            interp_band(f->canvas, f->w, f->h, p->spacing, f->rows[i], f->interpolation == KDRT_INTERP_THESIS,
-                        f->ix0, f->ix1, f->fx, rows, i > first, image_of(f, p->spacing));
-        }
-        return true;
-    }
+    /* INTERP items are consecutive bands: each band's top grid row is the one below it */
+    float *rows[2] = {scratch, scratch + 3 * (size_t)f->w};
     for (uint32_t i = first; i < end; i++)
-        if (!do_item(ctx, f, p, i, cancel, counters)) return false;
+        if (!do_item(ctx, f, p, i, i > first, cancel, rows, counters)) return false;
     return true;
 }
 
