@@ -222,8 +222,8 @@ def progressive_table(doc, lines):
 
 
 def levelorder_section(docs, lines):
-    """bench_level_order: the same primary rays traced densely and in a job frame's level order,
-    by libkdrt's tracers and Embree's (tests/bench/bench_level_order.c)."""
+    """bench_level_order: the same primary rays, and their shadow rays, traced densely and in a job
+    frame's level order, by libkdrt's tracers and Embree's (tests/bench/bench_level_order.c)."""
     doc = docs.get("levelorder")
     res = (doc or {}).get("result") or []
     if not res:
@@ -254,6 +254,23 @@ def levelorder_section(docs, lines):
     lines.append("Rays that hit the mesh, of the %d: %s (the others miss it); runs: %d after %d "
                  "warm-up.\n" % (res[0]["rays"], ", ".join("%s %d" % (r["scene"], r["hit_rays"])
                                                          for r in res), res[0]["reps"], res[0]["warmup"]))
+    srows = []
+    for r in res:
+        for t in r.get("shadow_tracers") or []:
+            srows.append([r["scene"], t["tracer"],
+                          "%s [%s]" % (fmt(t["dense_ns_min"], 1), fmt(t["dense_ns_median"], 1)),
+                          "%s [%s]" % (fmt(t["level_ns_min"], 1), fmt(t["level_ns_median"], 1)),
+                          fmt(t["level_ns_min"] / t["dense_ns_min"], 3) if t["dense_ns_min"] else "–",
+                          "yes" if t["same_hits"] else "**no**", "yes" if t["same_as_k1"] else "**no**"])
+    if srows:
+        lines.append("The shadow rays of those hits (any hit, towards the headlight `kdrt_render()` "
+                     "puts in a scene without lights; only where the hit faces the eye and the light), "
+                     "in the same two orders, in their primary rays' packets: %s shadow rays. \"Same "
+                     "answers\": every shadow ray was occluded or not alike in both orders; \"as K1\": "
+                     "the same answers as libkdrt's single rays (dense order):\n"
+                     % ", ".join("%s %d" % (r["scene"], r["shadow_rays"]) for r in res if "shadow_rays" in r))
+        lines.append(table(["scene", "tracer", "dense ns/ray", "level order ns/ray", "level / dense",
+                            "same answers", "as K1"], srows) + "\n")
 
 
 def render_sections(docs, lines):

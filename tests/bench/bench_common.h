@@ -27,6 +27,24 @@ static inline kdrt_camera *kdrt_bench_fit_camera(const kdrt_tree *tree, uint32_t
 }
 
 #ifdef KDRT_HAVE_EMBREE
+/* Embree's ray of a kdrt ray: time 0, every mask bit, no flags. */
+static inline void kdrt_bench_embree_ray(struct RTCRay *e, const kdrt_ray *r, unsigned id)
+{
+    e->org_x = r->org[0], e->org_y = r->org[1], e->org_z = r->org[2];
+    e->dir_x = r->dir[0], e->dir_y = r->dir[1], e->dir_z = r->dir[2];
+    e->tnear = r->tnear, e->tfar = r->tfar, e->time = 0.0f;
+    e->mask = 0xffffffffu, e->id = id, e->flags = 0;
+}
+
+/* The same, into lane k of a packet of sixteen (id k). */
+static inline void kdrt_bench_embree_ray16(struct RTCRay16 *e, int k, const kdrt_ray *r)
+{
+    e->org_x[k] = r->org[0], e->org_y[k] = r->org[1], e->org_z[k] = r->org[2];
+    e->dir_x[k] = r->dir[0], e->dir_y[k] = r->dir[1], e->dir_z[k] = r->dir[2];
+    e->tnear[k] = r->tnear, e->tfar[k] = r->tfar, e->time[k] = 0.0f;
+    e->mask[k] = 0xffffffffu, e->id[k] = (unsigned)k, e->flags[k] = 0;
+}
+
 /* An Embree scene of the scene's triangles (one triangle geometry, the vertex and index arrays
  * copied), RTC_BUILD_QUALITY_HIGH, committed. The caller times it and releases it. */
 static inline RTCScene kdrt_bench_embree_scene(RTCDevice dev, const kdrt_scene *scene, enum RTCSceneFlags flags)

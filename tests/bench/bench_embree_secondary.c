@@ -254,18 +254,12 @@ static void trace(const tracers *c, int which, int any, const ray_set *s, int th
         rtcInitIntersectContext(&ictx);
         if (any) {
             struct RTCRay ray;
-            ray.org_x = r->org[0], ray.org_y = r->org[1], ray.org_z = r->org[2];
-            ray.dir_x = r->dir[0], ray.dir_y = r->dir[1], ray.dir_z = r->dir[2];
-            ray.tnear = r->tnear, ray.tfar = r->tfar, ray.time = 0.0f;
-            ray.mask = 0xffffffffu, ray.id = 0, ray.flags = 0;
+            kdrt_bench_embree_ray(&ray, r, 0);
             rtcOccluded1(c->embree, &ictx, &ray);
             occ[i] = ray.tfar == -INFINITY;
         } else {
             struct RTCRayHit rh;
-            rh.ray.org_x = r->org[0], rh.ray.org_y = r->org[1], rh.ray.org_z = r->org[2];
-            rh.ray.dir_x = r->dir[0], rh.ray.dir_y = r->dir[1], rh.ray.dir_z = r->dir[2];
-            rh.ray.tnear = r->tnear, rh.ray.tfar = r->tfar, rh.ray.time = 0.0f;
-            rh.ray.mask = 0xffffffffu, rh.ray.id = 0, rh.ray.flags = 0;
+            kdrt_bench_embree_ray(&rh.ray, r, 0);
             rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
             rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
             rtcIntersect1(c->embree, &ictx, &rh);

@@ -2,8 +2,9 @@
  *
  *     bench_level_order [--json] [--reps N] [--warmup N] SCENE.obj[.gz] ...   (N: 41 and 2)
  *
- * Primary rays only (closest hit, no shading), the 512 x 512 pixel centres of bench_progressive's
- * view, one thread, traced in two orders that hold the same 262144 rays:
+ * The 512 x 512 primary rays (closest hit, no shading) of bench_progressive's view, and then the
+ * shadow rays of their hits (any hit, towards kdrt_render()'s headlight; see make_shadows), one
+ * thread, traced in two orders that hold the same rays:
  *   D  dense, kdrt_render()'s order at its default tile size: 16 x 16 pixel tiles row-major, in
  *      a tile its 4 x 4 blocks (one packet each) row-major, in a block its 2 x 2 quads row-major
  *      (lanes TL TR BL BR);
@@ -13,16 +14,20 @@
  *      a level, items of 4 grid rows x 16 grid columns in tiles of 16 x 16 grid points, in an item
  *      its new points quad column by quad column, cut into runs of 16 (one packet each; an item's
  *      last run may be shorter, its other lanes masked off).
+ * Shadow rays keep their primary rays' packets, lanes without one masked off.
  * Tracers: K16 kdrt__intersect16, the renderer's 16-ray packets; K4 the public
  * kdrt_tree_intersect_batch (threads 1; consecutive rays four at a time), one call per level in
  * L, one for all in D; K1 kdrt_tree_intersect, one ray at a time; and with Embree 3 (built with
  * -DKDRT_HAVE_EMBREE, as meson does when it finds libembree3): E1 rtcIntersect1 and E16
- * rtcIntersect16 on the same packets, device "threads=1", RTC_BUILD_QUALITY_HIGH.
+ * rtcIntersect16 on the same packets, device "threads=1", RTC_BUILD_QUALITY_HIGH. Shadow rays:
+ * K16 kdrt__occluded16, K1 kdrt_tree_occluded, E1 rtcOccluded1, E16 rtcOccluded16.
  * Timed: each whole pass (rays precomputed, results stored in sequence order), REPS times after
  * WARMUP untimed ones, D and L alternating which goes first; the minimum and the median per ray
  * are printed with L / D. Checked: every pixel is in L once; every tracer gives every ray the same
  * hit in both orders (triangle and t, bit for bit: "same_hits" in the JSON); K16 and K4 give the
- * same triangles as K1 ("same_triangles_as_k1"; Embree's are its own). A failed check makes the
+ * same triangles as K1 ("same_triangles_as_k1"; Embree's are its own); every shadow tracer gives
+ * every shadow ray the same answer in both orders, and K16 the answers of K1 ("same_as_k1",
+ * reported for Embree's too). A failed check makes the
  * exit status 1 in text mode; with --json it is in the output (BENCHMARKS.md shows it) and the
  * status is 0 unless a scene could not be run.
  *
@@ -287,10 +292,7 @@ static void trace(int t, const order *o, embree_scene es, const kdrt_tree *tree,
         for (uint32_t i = 0; i < o->n; i++) {
             const kdrt_ray *q = &o->rays[i];
             struct RTCRayHit rh;
-            rh.ray.org_x = q->org[0], rh.ray.org_y = q->org[1], rh.ray.org_z = q->org[2];
-            rh.ray.dir_x = q->dir[0], rh.ray.dir_y = q->dir[1], rh.ray.dir_z = q->dir[2];
-            rh.ray.tnear = q->tnear, rh.ray.tfar = q->tfar, rh.ray.time = 0.0f;
-            rh.ray.mask = 0xffffffffu, rh.ray.id = 0, rh.ray.flags = 0;
+            kdrt_bench_embree_ray(&rh.ray, q, 0);
             rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
             rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
             rtcIntersect1(es, &ictx, &rh);
@@ -312,10 +314,7 @@ static void trace(int t, const order *o, embree_scene es, const kdrt_tree *tree,
             for (uint32_t k = 0; k < 16; k++) {
                 const kdrt_ray *q = &o->rays[s0 + (k < m ? k : 0)];
                 valid[k] = k < m ? -1 : 0;
-                rh.ray.org_x[k] = q->org[0], rh.ray.org_y[k] = q->org[1], rh.ray.org_z[k] = q->org[2];
-                rh.ray.dir_x[k] = q->dir[0], rh.ray.dir_y[k] = q->dir[1], rh.ray.dir_z[k] = q->dir[2];
-                rh.ray.tnear[k] = q->tnear, rh.ray.tfar[k] = q->tfar, rh.ray.time[k] = 0.0f;
-                rh.ray.mask[k] = 0xffffffffu, rh.ray.id[k] = k, rh.ray.flags[k] = 0;
+                kdrt_bench_embree_ray16(&rh.ray, (int)k, q);
                 rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
                 rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
             }
@@ -327,6 +326,159 @@ static void trace(int t, const order *o, embree_scene es, const kdrt_tree *tree,
                 r->u[s0 + k] = found ? rh.hit.u[k] : 0.0f;
                 r->v[s0 + k] = found ? rh.hit.v[k] : 0.0f;
             }
+        }
+        break;
+    }
+#endif
+    }
+}
+
+/* Shadow rays: from each primary hit (K1's, dense order) towards the headlight kdrt_render()
+ * puts in a scene without lights (at the eye, raised by a quarter of the viewing distance along
+ * the camera's up), offset from the surface and cut just short of the light as the renderer
+ * does (lib/render/shade.c), only where the hit faces both the eye and the light. In each
+ * order they keep their primary rays' packets, the lanes without a shadow ray masked off, as
+ * the renderer traces a packet's shadow rays. */
+typedef struct shadows {
+    kdrt_ray *ray;    /* per pixel */
+    uint8_t *has;     /* per pixel: 1 when the pixel has a shadow ray */
+    uint32_t n;
+} shadows;
+
+enum { S_K16, S_K1,
+#ifdef KDRT_HAVE_EMBREE
+       S_E1, S_E16,
+#endif
+       S_COUNT };
+static const char *sname[S_COUNT] = {"K16 kdrt__occluded16", "K1 kdrt_tree_occluded",
+#ifdef KDRT_HAVE_EMBREE
+                                     "E1 rtcOccluded1", "E16 rtcOccluded16",
+#endif
+};
+
+static void make_shadows(shadows *sh, const kdrt_scene *scene, const kdrt_camera *cam, const order *dense,
+                         const res *k1)
+{
+    const float *pos;
+    const uint32_t *idx;
+    kdrt_scene_get_arrays(scene, &pos, &idx);
+    float eye[3], at[3], up[3], f[3], u[3], light[3];
+    kdrt_camera_get_view(cam, eye, at, up);
+    float dist = 0.0f, fu = 0.0f, un = 0.0f;
+    for (int a = 0; a < 3; a++) dist += (at[a] - eye[a]) * (at[a] - eye[a]);
+    dist = sqrtf(dist);
+    for (int a = 0; a < 3; a++) f[a] = (at[a] - eye[a]) / dist;
+    for (int a = 0; a < 3; a++) fu += up[a] * f[a];
+    for (int a = 0; a < 3; a++) u[a] = up[a] - fu * f[a];
+    for (int a = 0; a < 3; a++) un += u[a] * u[a];
+    for (int a = 0; a < 3; a++) light[a] = eye[a] + 0.25f * dist * u[a] / sqrtf(un);
+    sh->ray = xmalloc(N * sizeof(kdrt_ray));
+    memset(sh->ray, 0, N * sizeof(kdrt_ray));   /* pixels without one: masked lanes */
+    sh->has = xmalloc(N);
+    memset(sh->has, 0, N);
+    sh->n = 0;
+    for (uint32_t i = 0; i < N; i++) {
+        const uint32_t prim = k1->prim[i], px = dense->pix[i];
+        if (prim == KDRT_INVALID_ID) continue;
+        const kdrt_ray *q = &dense->rays[i];
+        const float *v0 = pos + 3 * idx[3 * prim], *v1 = pos + 3 * idx[3 * prim + 1], *v2 = pos + 3 * idx[3 * prim + 2];
+        float e1[3], e2[3], ng[3], p[3], l[3], nn = 0.0f, nd = 0.0f, nl = 0.0f, mag = 0.0f;
+        for (int a = 0; a < 3; a++) {
+            e1[a] = v1[a] - v0[a];
+            e2[a] = v2[a] - v0[a];
+            p[a] = q->org[a] + k1->t[i] * q->dir[a];
+        }
+        ng[0] = e1[1] * e2[2] - e1[2] * e2[1];
+        ng[1] = e1[2] * e2[0] - e1[0] * e2[2];
+        ng[2] = e1[0] * e2[1] - e1[1] * e2[0];
+        for (int a = 0; a < 3; a++) nn += ng[a] * ng[a], nd += ng[a] * q->dir[a];
+        if (!(nn > 0.0f)) continue;
+        const float sgn = nd > 0.0f ? -1.0f : 1.0f;   /* the normal facing the eye */
+        for (int a = 0; a < 3; a++) {
+            ng[a] *= sgn / sqrtf(nn);
+            nl += ng[a] * (light[a] - p[a]);
+            mag = fmaxf(mag, fabsf(p[a]));
+        }
+        if (!(nl > 0.0f)) continue;   /* the light is behind the surface: no shadow ray */
+        const float eps = fmaxf(mag * 0x1p-18f, 0x1p-100f);
+        kdrt_ray *r = &sh->ray[px];
+        for (int a = 0; a < 3; a++) {
+            r->org[a] = p[a] + eps * ng[a];
+            l[a] = light[a] - r->org[a];
+            r->dir[a] = l[a];
+        }
+        r->tnear = 0.0f;
+        r->tfar = 1.0f - 1e-4f;
+        sh->has[px] = 1;
+        sh->n++;
+    }
+}
+
+/* The shadow rays of order o with tracer t: occ[pixel] = 1 when occluded. */
+static void trace_shadows(int t, const order *o, const shadows *sh, embree_scene es, const kdrt_tree *tree,
+                          uint8_t *occ)
+{
+    (void)es;
+    switch (t) {
+    case S_K16:
+        for (uint32_t p = 0; p < o->npk; p++) {
+            const uint32_t s0 = o->pk_start[p], m = o->pk_n[p];
+            kdrt_ray rays[16];
+            int lanes = 0;
+            for (uint32_t k = 0; k < 16; k++) {
+                const uint32_t px = o->pix[s0 + (k < m ? k : 0)];
+                rays[k] = sh->ray[px];
+                if (k < m && sh->has[px]) lanes |= 1 << k;
+            }
+            if (!lanes) continue;
+            const int hit = kdrt__occluded16(tree, rays, lanes);
+            for (uint32_t k = 0; k < m; k++)
+                if ((lanes >> k) & 1) occ[o->pix[s0 + k]] = (uint8_t)((hit >> k) & 1);
+        }
+        break;
+    case S_K1:
+        for (uint32_t i = 0; i < o->n; i++) {
+            const uint32_t px = o->pix[i];
+            if (!sh->has[px]) continue;
+            int32_t h = 0;
+            kdrt_tree_occluded(tree, &sh->ray[px], &h);
+            occ[px] = (uint8_t)(h != 0);
+        }
+        break;
+#ifdef KDRT_HAVE_EMBREE
+    case S_E1: {
+        struct RTCIntersectContext ictx;
+        rtcInitIntersectContext(&ictx);
+        for (uint32_t i = 0; i < o->n; i++) {
+            const uint32_t px = o->pix[i];
+            if (!sh->has[px]) continue;
+            const kdrt_ray *q = &sh->ray[px];
+            struct RTCRay ry;
+            kdrt_bench_embree_ray(&ry, q, 0);
+            rtcOccluded1(es, &ictx, &ry);
+            occ[px] = (uint8_t)(ry.tfar < 0.0f);
+        }
+        break;
+    }
+    case S_E16: {
+        struct RTCIntersectContext ictx;
+        rtcInitIntersectContext(&ictx);
+        struct RTCRay16 ry __attribute__((aligned(64)));
+        int valid[16] __attribute__((aligned(64)));
+        for (uint32_t p = 0; p < o->npk; p++) {
+            const uint32_t s0 = o->pk_start[p], m = o->pk_n[p];
+            int any = 0;
+            for (uint32_t k = 0; k < 16; k++) {
+                const uint32_t px = o->pix[s0 + (k < m ? k : 0)];
+                const kdrt_ray *q = &sh->ray[px];
+                valid[k] = k < m && sh->has[px] ? -1 : 0;
+                any |= valid[k];
+                kdrt_bench_embree_ray16(&ry, (int)k, q);
+            }
+            if (!any) continue;
+            rtcOccluded16(valid, es, &ictx, &ry);
+            for (uint32_t k = 0; k < m; k++)
+                if (valid[k]) occ[o->pix[s0 + k]] = (uint8_t)(ry.tfar[k] < 0.0f);
         }
         break;
     }
@@ -500,6 +652,53 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
     }
     fprintf(txt, "\nreps %d (min over them), warm-up %d\nloadavg after: %s\n", reps, warm, la);
 
+    /* shadow rays of the primary hits, in both orders */
+    shadows sh;
+    make_shadows(&sh, scene, cam, &ord[0], &r[T_K1][0]);
+    static uint8_t occ[S_COUNT][2][N];
+    memset(occ, 0, sizeof occ);
+    static double ts[S_COUNT][2][200];
+    for (int rep = -warm; rep < reps; rep++)
+        for (int t = 0; t < S_COUNT; t++)
+            for (int j = 0; j < 2; j++) {
+                int k = ((rep + t) & 1) ? 1 - j : j;
+                double a = now();
+                trace_shadows(t, &ord[k], &sh, es, tree, occ[t][k]);
+                double b = now();
+                if (rep >= 0) ts[t][k][rep] = b - a;
+            }
+    double sstat[S_COUNT][2][2];
+    int ssame[S_COUNT], ssame_k1[S_COUNT];
+    uint32_t socc = 0;
+    for (uint32_t i = 0; i < N; i++) socc += sh.has[i] && occ[S_K1][0][i];
+    fprintf(txt, "\nshadow rays %u (%u occluded, by K1), towards the headlight\n%-28s %9s %9s %7s | %9s %9s %7s | %s\n",
+            sh.n, socc, "tracer", "D min", "L min", "L/D", "D med", "L med", "L/D", "D-vs-L agreement; as K1 (D)");
+    for (int t = 0; t < S_COUNT; t++) {
+        double mn[2], md[2];
+        for (int k = 0; k < 2; k++) {
+            double v[200];
+            memcpy(v, ts[t][k], reps * sizeof(double));
+            qsort(v, reps, sizeof(double), cmpd);
+            mn[k] = sh.n ? v[0] * 1e9 / sh.n : 0.0;
+            md[k] = sh.n ? (reps % 2 ? v[reps / 2] : 0.5 * (v[reps / 2 - 1] + v[reps / 2])) * 1e9 / sh.n : 0.0;
+            sstat[t][k][0] = mn[k];
+            sstat[t][k][1] = md[k];
+        }
+        uint32_t agree = 0, as_k1 = 0;
+        for (uint32_t i = 0; i < N; i++) {
+            if (!sh.has[i]) continue;
+            agree += occ[t][0][i] == occ[t][1][i];
+            as_k1 += occ[t][0][i] == occ[S_K1][0][i];
+        }
+        ssame[t] = agree == sh.n;
+        ssame_k1[t] = as_k1 == sh.n;
+        if (!ssame[t] || (t == S_K16 && !ssame_k1[t])) bad = 1;
+        fprintf(txt, "%-28s %9.1f %9.1f %7.3f | %9.1f %9.1f %7.3f | %.4f%%; %.4f%%\n", sname[t], mn[0], mn[1],
+                mn[0] > 0.0 ? mn[1] / mn[0] : 0.0, md[0], md[1], md[0] > 0.0 ? md[1] / md[0] : 0.0,
+                sh.n ? 100.0 * agree / sh.n : 100.0, sh.n ? 100.0 * as_k1 / sh.n : 100.0);
+    }
+    loadavg(la, sizeof la);
+
     if (json) {
         const char *base = strrchr(path, '/');
         printf("%s{\"scene\": ", first ? "" : ",\n");
@@ -515,9 +714,18 @@ static int run_scene(const char *path, int reps, int warm, int json, int first)
                    "\"same_triangles_as_k1\": %s}",
                    t ? ", " : "", tname[t], stat[t][0][0], stat[t][1][0], stat[t][0][1], stat[t][1][1],
                    same[t] ? "true" : "false", t <= T_K1 ? (same_k1[t] ? "true" : "false") : "null");
+        printf("], \"shadow_rays\": %u, \"shadow_tracers\": [", sh.n);
+        for (int t = 0; t < S_COUNT; t++)
+            printf("%s{\"tracer\": \"%s\", \"dense_ns_min\": %.2f, \"level_ns_min\": %.2f, "
+                   "\"dense_ns_median\": %.2f, \"level_ns_median\": %.2f, \"same_hits\": %s, "
+                   "\"same_as_k1\": %s}",
+                   t ? ", " : "", sname[t], sstat[t][0][0], sstat[t][1][0], sstat[t][0][1], sstat[t][1][1],
+                   ssame[t] ? "true" : "false", ssame_k1[t] ? "true" : "false");
         printf("]}");
         fflush(stdout);
     }
+    free(sh.ray);
+    free(sh.has);
     for (int k = 0; k < 2; k++) order_free(&ord[k]);
     for (int t = 0; t < T_COUNT; t++)
         for (int k = 0; k < 2; k++) res_free(&r[t][k]);
