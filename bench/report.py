@@ -230,7 +230,7 @@ def levelorder_section(docs, lines):
         return
     lines.append("### bench_level_order\n")
     lines.append("From " + provenance(doc) + "; raw JSON in `bench/results/levelorder.json`.\n")
-    lines.append("Primary rays only (closest hit, no shading) of bench_progressive's view, one "
+    lines.append("Primary rays (closest hit, no shading) of bench_progressive's view, one "
                  "thread: the same %d rays traced densely (`kdrt_render()`'s 4 x 4 packets) and "
                  "in a job frame's level order (levels 32 ... 1, the job's packets of 16). "
                  "Nanoseconds per ray, minimum of the runs with the median in brackets; level / "
