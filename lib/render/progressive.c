@@ -9,11 +9,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-static bool on_grid(uint32_t v, uint32_t n, uint32_t s)
-{
-    return v % s == 0 || v == n - 1;
-}
-
 kdrt_status kdrt__prog_frame_reset(kdrt__prog_frame *f, uint32_t w, uint32_t h, uint32_t pieces,
                                    bool adaptive)
 {
@@ -127,11 +122,17 @@ static uint32_t grid_list(uint32_t n, uint32_t s, uint32_t *out)
 
 /* Whether grid row j of level p (row gy[j]) is a row of Y_2s, which already holds traced pixels:
  * row j of Y_s is j * s except perhaps the last, h - 1, which is on every grid, so the rows of
- * Y_2s are the even indices and the last (the same as on_grid(gy[j], h, 2 s), without a
- * division). */
+ * Y_2s are the even indices and the last (no division: y % 2s == 0 || y == h - 1 would be
+ * the same). */
 static bool old_grid_row(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t j)
 {
     return !p->first && (j % 2 == 0 || j == f->gy_n - 1);
+}
+
+/* The same for grid column i (column gx[i]) and X_2s. */
+static bool old_grid_col(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t i)
+{
+    return !p->first && (i % 2 == 0 || i == f->gx_n - 1);
 }
 
 /* New pixels of grid row j at level s among the grid columns [ca, cb): in a row of Y_2s the
@@ -349,7 +350,7 @@ static void trace_packet(const kdrt__render_ctx *ctx, const uint32_t *x, const u
 static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uint32_t item, uint32_t *x,
                             uint32_t *y, uint32_t *r, float *cx, float *cy)
 {
-    uint32_t s2 = 2 * p->spacing, r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
+    uint32_t r0 = f->rows[item], ca = f->xa[item], cb = f->xb[item], g = 0;
     /* Which points of the item's rows are inside the grid and which rows and columns belong to the
      * previous level (old, skipped where an old row meets an old column) is decided once per row
      * and once per column, not per point (callgrind, bunny job frame: trace_item 22.8M -> 19.5M
@@ -364,16 +365,15 @@ static uint32_t item_pixels(const kdrt__prog_frame *f, const kdrt__phase *p, uin
         ry[dj] = f->gy[r0 + dj];
         fy[dj] = (float)ry[dj] + 0.5f;
         rows_in |= 3u << (2 * dj);
-        if (!p->first && on_grid(ry[dj], f->h, s2)) rows_old |= 3u << (2 * dj);
+        if (old_grid_row(f, p, r0 + dj)) rows_old |= 3u << (2 * dj);
     }
     const uint32_t left = 0x55u & ((1u << (2 * KDRT__BLOCK)) - 1u), right = left << 1;
     for (uint32_t qc = ca; qc < cb; qc += 2) {
         const uint32_t col[2] = {f->gx[qc], qc + 1 < cb ? f->gx[qc + 1] : 0};
         const float fx[2] = {(float)col[0] + 0.5f, (float)col[1] + 0.5f};
         const uint32_t cols_in = left | (qc + 1 < cb ? right : 0);
-        const uint32_t cols_old = p->first ? 0
-                                           : (on_grid(col[0], f->w, s2) ? left : 0) |
-                                                 (qc + 1 < cb && on_grid(col[1], f->w, s2) ? right : 0);
+        const uint32_t cols_old = (old_grid_col(f, p, qc) ? left : 0) |
+                                  (qc + 1 < cb && old_grid_col(f, p, qc + 1) ? right : 0);
         /* a quad of rows 0-1, then of rows 2-3: the points in increasing k */
         for (uint32_t keep = rows_in & cols_in & ~(rows_old & cols_old); keep; keep &= keep - 1) {
             const uint32_t k = (uint32_t)__builtin_ctz(keep), dj = k >> 1;
